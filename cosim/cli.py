@@ -1,0 +1,47 @@
+"""The ``rbs`` command line. Sub-commands come from the ``rbs.commands`` entry-point group:
+each entry point is a function that adds its parser to the sub-parsers, so that cosim knows
+none of the packages that provide them."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from importlib.metadata import entry_points
+
+from cosim import __version__
+from cosim.errors import RbsError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rbs",
+        description="rbs-testbed: a virtual-CAN co-simulation testbed for fault detection and "
+        "diagnosis in the regenerative braking system of a hybrid electric vehicle.",
+    )
+    parser.add_argument("--version", action="version", version=f"rbs-testbed {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log details (FMU messages)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for ep in sorted(entry_points(group="rbs.commands"), key=lambda e: e.name):
+        ep.load()(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return int(args.func(args) or 0)
+    except RbsError as exc:
+        print(f"rbs {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"rbs {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Bus monitor and the paper's four diagnosis methods (issues: monitor, diagnosis)."""

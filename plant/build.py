@@ -1,0 +1,159 @@
+"""Builds the plant FMU from its C sources, once, and caches it.
+
+The cache key is a hash of every source file, of this build recipe and of the compiler's
+identity, so an edited source or another compiler gives a fresh build and an unchanged tree
+reuses the cached ``.fmu``. Builds go to a temporary folder and land by an atomic rename:
+parallel workers may build at once, and a killed build leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+import fmpy
+
+from cosim import __version__
+from cosim.errors import BuildError
+from cosim.files import atomic_write
+from cosim.paths import cache_dir
+from plant import model_description
+
+FMU_DIR = Path(__file__).parent / "fmu"
+GENERIC_DIR = FMU_DIR / "src"
+MODEL_DIR = FMU_DIR / "powertrain"
+FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
+
+CFLAGS = [
+    "-std=c99",
+    "-O2",
+    "-fPIC",
+    "-fvisibility=hidden",
+    "-Wall",
+    "-Wextra",
+    "-Wpedantic",
+    "-Werror",
+]
+#: A fixed timestamp for the archive members, so that equal inputs give an equal file.
+ZIP_DATE = (2014, 10, 13, 0, 0, 0)
+
+
+def sources() -> list[Path]:
+    """Every C source and header of the FMU: the FMI layer, then the model."""
+    files = [
+        p for d in (GENERIC_DIR, MODEL_DIR) for p in sorted(d.iterdir()) if p.suffix in (".c", ".h")
+    ]
+    names = [p.name for p in files]
+    duplicates = {n for n in names if names.count(n) > 1}
+    if duplicates:  # sources/ in the FMU is flat
+        raise BuildError(
+            f"source names must be unique across {GENERIC_DIR} and {MODEL_DIR}: {duplicates}"
+        )
+    return files
+
+
+def platform_folder() -> tuple[str, str]:
+    """FMI 2.0 binaries folder and shared-library suffix for this machine."""
+    bits = "64" if sys.maxsize > 2**32 else "32"
+    system = platform.system()
+    if system == "Linux":
+        return f"linux{bits}", ".so"
+    if system == "Darwin":
+        return f"darwin{bits}", ".dylib"
+    raise BuildError(f"building the FMU on {system} is not supported (Linux and macOS are)")
+
+
+def find_compiler(cc: str | None = None) -> str:
+    """The C compiler to use: ``cc``, else ``$CC``, else the first of cc, gcc, clang found."""
+    candidates = (
+        [cc] if cc else ([os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc", "clang"])
+    )
+    for name in candidates:
+        path = shutil.which(name)
+        if path:
+            return path
+    raise BuildError(
+        f"no C compiler found (tried {', '.join(candidates)}): install gcc or clang, or set CC"
+    )
+
+
+def _compiler_identity(compiler: str) -> str:
+    try:
+        out = subprocess.run([compiler, "--version"], capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError) as exc:
+        raise BuildError(f"C compiler {compiler} does not run: {exc}") from exc
+    return out.stdout.splitlines()[0] if out.stdout else compiler
+
+
+def cache_key(compiler: str) -> str:
+    """Hash of the sources, the build recipe and the compiler."""
+    h = hashlib.sha256()
+    recipe = [Path(__file__), Path(model_description.__file__)]
+    for path in [*sources(), *recipe, *sorted(FMI_HEADERS.glob("fmi2*.h"))]:
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    h.update(_compiler_identity(compiler).encode())
+    h.update(" ".join(CFLAGS).encode() + __version__.encode())
+    return h.hexdigest()[:16]
+
+
+def fmu_path(cache: Path | None = None, cc: str | None = None, rebuild: bool = False) -> Path:
+    """Path of the built plant FMU, building it first when the cache has none for these
+    sources and this compiler."""
+    compiler = find_compiler(cc)
+    identifier, _, _ = model_description.read_config(MODEL_DIR / "config.h")
+    folder = (cache or cache_dir()) / "fmu"
+    target = folder / f"{identifier}-{cache_key(compiler)}.fmu"
+    if rebuild or not target.exists():
+        folder.mkdir(parents=True, exist_ok=True)
+        build(target, compiler)
+    return target
+
+
+def build(target: Path, compiler: str) -> None:
+    """Compiles the FMU and writes it to ``target`` atomically."""
+    identifier, guid, variables = model_description.read_config(MODEL_DIR / "config.h")
+    files = sources()
+    c_files = [p.name for p in files if p.suffix == ".c"]
+    xml = model_description.render(identifier, guid, variables, c_files, __version__)
+    binaries, suffix = platform_folder()
+    with tempfile.TemporaryDirectory(prefix="rbs-fmu-") as tmp:
+        library = Path(tmp) / f"{identifier}{suffix}"
+        command = [
+            compiler,
+            "-shared",
+            *CFLAGS,
+            f"-I{GENERIC_DIR}",
+            f"-I{MODEL_DIR}",
+            f"-I{FMI_HEADERS}",
+            *(str(p) for p in files if p.suffix == ".c"),
+            "-o",
+            str(library),
+            "-lm",
+        ]
+        result = subprocess.run(command, capture_output=True, text=True)
+        if result.returncode != 0:
+            raise BuildError(
+                f"compiling the plant FMU failed:\n{' '.join(command)}\n{result.stderr}"
+            )
+        staged = Path(tmp) / "staged.fmu"
+        with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as zf:
+            _add(zf, "modelDescription.xml", xml.encode())
+            _add(zf, f"binaries/{binaries}/{identifier}{suffix}", library.read_bytes())
+            for path in files:
+                _add(zf, f"sources/{path.name}", path.read_bytes())
+        with atomic_write(target, "wb") as out:
+            out.write(staged.read_bytes())
+
+
+def _add(zf: zipfile.ZipFile, name: str, data: bytes) -> None:
+    info = zipfile.ZipInfo(name, ZIP_DATE)
+    info.compress_type = zipfile.ZIP_DEFLATED
+    info.external_attr = 0o644 << 16
+    zf.writestr(info, data)

@@ -1,0 +1,285 @@
+"""One running instance of the plant FMU, stepped through fmpy.
+
+`Plant` is the master side of the co-simulation for the plant: it instantiates the FMU with
+fmpy's ``FMU2Slave``, sets parameters in initialisation mode, then on each call of `step`
+writes every input, calls ``fmi2DoStep`` at the communication point ``t0 + k h`` and reads
+every output. Inputs and outputs live in preallocated ctypes buffers (viewed as NumPy arrays),
+so a step costs three FMI calls and no Python allocation.
+"""
+
+from __future__ import annotations
+
+import atexit
+import ctypes
+import difflib
+import logging
+import shutil
+from collections import deque
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2Boolean,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2Integer,
+    fmi2Real,
+    fmi2ValueReference,
+)
+
+from cosim.errors import ConfigError, SimulationError
+
+log = logging.getLogger("plant.fmu")
+
+_EXTRACTED: dict[Path, str] = {}
+_LEVELS = [
+    logging.DEBUG,
+    logging.WARNING,
+    logging.WARNING,
+    logging.ERROR,
+    logging.ERROR,
+    logging.INFO,
+]
+_CTYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
+
+
+def _unzipped(fmu: Path) -> str:
+    """The FMU extracted once per process (many instances share it)."""
+    key = fmu.resolve()
+    if key not in _EXTRACTED:
+        folder = extract(str(key))
+        _EXTRACTED[key] = folder
+        atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    return _EXTRACTED[key]
+
+
+class _Buffers:
+    """Value references and values of one FMI type, as ctypes arrays and a NumPy view."""
+
+    def __init__(self, vtype: str, refs: list[int]):
+        self.n = len(refs)
+        self.refs = (fmi2ValueReference * self.n)(*refs)
+        self.values = (_CTYPES[vtype] * self.n)()
+        self.array = np.ctypeslib.as_array(self.values) if self.n else np.zeros(0)
+
+
+class Plant:
+    """The plant FMU, stepped at a fixed communication step ``step`` from ``start_time``.
+
+    ``parameters`` maps parameter names of the FMU to values (set in initialisation mode).
+    Inputs are written with `set`, outputs read with `get` or the `outputs` arrays after
+    `step`. Use as a context manager, or call `close`.
+    """
+
+    def __init__(
+        self,
+        fmu: str | Path | None = None,
+        parameters: Mapping[str, float] | None = None,
+        step: float = 0.01,
+        start_time: float = 0.0,
+        name: str = "plant",
+    ):
+        if fmu is None:
+            from plant.build import fmu_path
+
+            fmu = fmu_path()
+        self.path = Path(fmu)
+        self.model = read_model_description(str(self.path))
+        self.variables = {v.name: v for v in self.model.modelVariables}
+        self.messages: deque[tuple[int, str]] = deque(maxlen=200)
+        self.step_size = float(step)
+        self.start_time = float(start_time)
+        self.steps = 0
+        self._parameters: dict[str, float] = {}
+        self._fmu = FMU2Slave(
+            guid=self.model.guid,
+            unzipDirectory=_unzipped(self.path),
+            modelIdentifier=self.model.coSimulation.modelIdentifier,
+            instanceName=name,
+        )
+        self._callbacks = self._make_callbacks()
+        self._fmu.instantiate(callbacks=self._callbacks)
+        self._alive = True
+        self._inputs = self._group("input")
+        self._outputs = self._group("output")
+        self._index = {
+            n: (t, i) for t, (names, _) in self._inputs.items() for i, n in enumerate(names)
+        }
+        self._out_index = {
+            n: (t, i) for t, (names, _) in self._outputs.items() for i, n in enumerate(names)
+        }
+        try:
+            self._fmu.setupExperiment(startTime=self.start_time)
+            self._fmu.enterInitializationMode()
+            self._set_parameters(parameters or {})
+            self._fmu.exitInitializationMode()
+            self._read(self._inputs)
+            self._read(self._outputs)
+        except FMICallException as exc:
+            self.close()
+            raise self._error(exc) from None
+
+    # -- set-up -------------------------------------------------------------------------
+
+    def _make_callbacks(self) -> fmi2CallbackFunctions:
+        def logger(env, instance, status, category, message):
+            text = message.decode("utf-8", "replace")
+            self.messages.append((status, text))
+            log.log(_LEVELS[min(status, 5)], "%s: %s", instance.decode(), text)
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        from fmpy.logging import addLoggerProxy  # formats the FMU's printf-style messages
+
+        addLoggerProxy(ctypes.byref(callbacks))
+        return callbacks
+
+    def _group(self, causality: str) -> dict[str, tuple[list[str], _Buffers]]:
+        groups: dict[str, tuple[list[str], _Buffers]] = {}
+        for vtype in ("Real", "Integer", "Boolean"):
+            chosen = [
+                v for v in self.model.modelVariables if v.causality == causality and v.type == vtype
+            ]
+            groups[vtype] = (
+                [v.name for v in chosen],
+                _Buffers(vtype, [v.valueReference for v in chosen]),
+            )
+        return groups
+
+    def _variable(self, name: str, causality: Iterable[str]):
+        v = self.variables.get(name)
+        allowed = tuple(causality)
+        if v is None or v.causality not in allowed:
+            names = [n for n, x in self.variables.items() if x.causality in allowed]
+            near = difflib.get_close_matches(name, names, n=3)
+            hint = f"; did you mean {', '.join(near)}?" if near else ""
+            raise ConfigError(f"{self.path.name}: no {'/'.join(allowed)} named '{name}'{hint}")
+        return v
+
+    def _set_parameters(self, parameters: Mapping[str, float]) -> None:
+        for name, value in parameters.items():
+            v = self._variable(name, ["parameter"])
+            setter = {
+                "Real": self._fmu.setReal,
+                "Integer": self._fmu.setInteger,
+                "Boolean": self._fmu.setBoolean,
+            }[v.type]
+            setter([v.valueReference], [value])
+
+    # -- stepping -----------------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        """Current communication point, s."""
+        return self.start_time + self.steps * self.step_size
+
+    @property
+    def input_names(self) -> list[str]:
+        return [n for names, _ in self._inputs.values() for n in names]
+
+    @property
+    def output_names(self) -> list[str]:
+        return [n for names, _ in self._outputs.values() for n in names]
+
+    def set(self, **values: float) -> None:
+        """Sets inputs by name; they are written to the FMU at the next `step`."""
+        for name, value in values.items():
+            if name not in self._index:
+                self._variable(name, ["input"])
+            vtype, i = self._index[name]
+            self._inputs[vtype][1].array[i] = value
+
+    def get(self, name: str) -> float:
+        """Latest value of an output (or input) by name."""
+        if name in self._out_index:
+            vtype, i = self._out_index[name]
+            return float(self._outputs[vtype][1].array[i])
+        if name in self._index:
+            vtype, i = self._index[name]
+            return float(self._inputs[vtype][1].array[i])
+        self._variable(name, ["output", "input"])
+        raise AssertionError("unreachable")
+
+    def outputs(self, vtype: str = "Real") -> np.ndarray:
+        """View of the output values of one type, in the order of `output_names`."""
+        return self._outputs[vtype][1].array
+
+    def output_index(self, name: str) -> int:
+        """Position of a Real output in `outputs()`."""
+        vtype, i = self._out_index.get(name) or (None, -1)
+        if vtype != "Real":
+            self._variable(name, ["output"])
+            raise ConfigError(f"{self.path.name}: output '{name}' is not a Real")
+        return i
+
+    def step(self) -> None:
+        """Writes all inputs, advances one communication step, reads all outputs."""
+        fmu = self._fmu
+        c = fmu.component
+        try:
+            for vtype, setter in (
+                ("Real", fmu.fmi2SetReal),
+                ("Integer", fmu.fmi2SetInteger),
+                ("Boolean", fmu.fmi2SetBoolean),
+            ):
+                b = self._inputs[vtype][1]
+                if b.n:
+                    setter(c, b.refs, b.n, b.values)
+            fmu.fmi2DoStep(c, self.time, self.step_size, 1)
+            self.steps += 1
+            self._read(self._outputs)
+        except FMICallException as exc:
+            raise self._error(exc) from None
+
+    def _read(self, groups: dict[str, tuple[list[str], _Buffers]]) -> None:
+        fmu, c = self._fmu, self._fmu.component
+        for vtype, getter in (
+            ("Real", fmu.fmi2GetReal),
+            ("Integer", fmu.fmi2GetInteger),
+            ("Boolean", fmu.fmi2GetBoolean),
+        ):
+            b = groups[vtype][1]
+            if b.n:
+                getter(c, b.refs, b.n, b.values)
+
+    def parameter(self, name: str) -> float:
+        """Value of a parameter or calculated parameter as the FMU holds it."""
+        if name not in self._parameters:  # fixed after initialisation: read once
+            v = self._variable(name, ["parameter", "calculatedParameter"])
+            getter = {
+                "Real": self._fmu.getReal,
+                "Integer": self._fmu.getInteger,
+                "Boolean": self._fmu.getBoolean,
+            }[v.type]
+            self._parameters[name] = float(getter([v.valueReference])[0])
+        return self._parameters[name]
+
+    def _error(self, exc: FMICallException) -> SimulationError:
+        last = next((m for s, m in reversed(self.messages) if s >= 3), None)
+        detail = f": {last}" if last else ""
+        return SimulationError(f"plant FMU {exc.function} failed at t = {self.time:g} s{detail}")
+
+    # -- lifetime -----------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Frees the FMU instance; safe to call twice."""
+        if getattr(self, "_alive", False):
+            self._alive = False
+            self._fmu.freeInstance()
+
+    def __enter__(self) -> Plant:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        self.close()

@@ -1,0 +1,1 @@
+"""Drive cycles, scenario files and the scenario matrix."""
