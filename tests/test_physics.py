@@ -244,3 +244,23 @@ def test_brake_holds_a_vehicle_at_rest(fmu):
     )
     assert np.all(r["vehicle_speed"] == 0.0)
     assert r["brake_torque"][-1] > 0  # static friction takes the drive torque
+
+
+def test_series_mode_engine_and_motor1_charge_the_battery_in_neutral(fmu):
+    """Gear 0: the engine and motor1 form a generator set while the car stands."""
+
+    def genset(plant):
+        started = plant.get("engine_speed") > 0.9 * plant.parameter("engine_idle_speed")
+        return {"gear": 0, "engine_on": 1, "engine_throttle": 0.4, "wheel_brake_cmd": 1.0,
+                "clutch_cmd": 1.0 if started else 0.0,
+                "motor1_cmd": -0.25 if plant.time > 3 else 0.0}
+
+    signals = ("vehicle_speed", "engine_speed", "motor1_speed", "battery_soc", "battery_current",
+               "motor1_torque", "engine_torque")
+    r = drive(fmu, genset, 20.0, signals=signals)
+    assert np.all(r["vehicle_speed"] == 0.0)
+    late = r.time > 10
+    assert np.array_equal(r["engine_speed"][late], r["motor1_speed"][late])  # clutch locked
+    assert np.all(r["engine_speed"][late] > 100)
+    assert np.all(r["battery_current"][late] < 0)  # charging
+    assert r["battery_soc"][-1] > r["battery_soc"][np.searchsorted(r.time, 10)]

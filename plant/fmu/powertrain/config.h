@@ -83,7 +83,7 @@
     X(BOOLEAN, INPUT,      DISCRETE,   engine_on,                 0,       NOLIM,  NOLIM, "",       "Engine on command (engine ECU)") \
     X(REAL,    INPUT,      CONTINUOUS, engine_throttle,           0.0,     0.0,    1.0,   "1",      "Normalised engine throttle theta (engine ECU, eq. 13)") \
     X(REAL,    INPUT,      CONTINUOUS, clutch_cmd,                0.0,     0.0,    1.0,   "1",      "Normalised clutch command, 0 open, 1 locked (eq. 15)") \
-    X(INTEGER, INPUT,      DISCRETE,   gear,                      1,       1,      2,     "",       "Engaged gear (1 or 2)") \
+    X(INTEGER, INPUT,      DISCRETE,   gear,                      1,       0,      2,     "",       "Engaged gear: 0 neutral, 1 or 2") \
     X(REAL,    INPUT,      CONTINUOUS, motor1_cmd,                0.0,     -1.0,   1.0,   "1",      "Motor1 command: fraction of the available torque, negative brakes (eq. 10)") \
     X(REAL,    INPUT,      CONTINUOUS, motor2_cmd,                0.0,     -1.0,   1.0,   "1",      "Motor2 command: fraction of the available torque, negative brakes (eq. 10)") \
     X(REAL,    INPUT,      CONTINUOUS, wheel_brake_cmd,           0.0,     0.0,    1.0,   "1",      "Normalised friction brake command (mechanical brake CU, eq. 22)") \
@@ -133,6 +133,7 @@
 typedef struct {
     double v;      /* vehicle speed, m/s */
     double w_e;    /* clutch input (engine) speed while the clutch is not locked, rad/s */
+    double w_gbi;  /* gearbox input speed, rad/s (a state of its own in neutral) */
     double soc;    /* state of charge */
     double temp;   /* battery temperature, K */
     double h1, h2; /* heat indices of motor1 and motor2 */

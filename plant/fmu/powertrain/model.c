@@ -5,10 +5,13 @@
  *   engine -> clutch -> gearbox input shaft (+ motor1) -> 2-speed gearbox -> final drive
  *   -> axle (+ motor2 through its reduction gear) -> wheels -> vehicle.
  * With the clutch open the vehicle runs on the motors alone; with it locked the engine adds
- * its torque ahead of the gearbox (gearbox input torque = clutch output + motor1 torque).
- * The driveline is stiff: every shaft downstream of the clutch turns at a fixed ratio of
- * the vehicle speed (eqs. 17, 18, 20), so the states are the vehicle speed, the engine speed
- * while the clutch slips, and the battery and motor thermal states.
+ * its torque ahead of the gearbox (gearbox input torque = clutch output + motor1 torque):
+ * parallel mode. In neutral, engine and motor1 turn together as a generator set while
+ * motor2 drives: series mode.
+ * The driveline is stiff: in gear every shaft downstream of the clutch turns at a fixed
+ * ratio of the vehicle speed (eqs. 17, 18, 20), so the states are the vehicle speed, the
+ * engine speed while the clutch slips, the gearbox input speed in neutral, and the battery
+ * and motor thermal states.
  */
 #include "maps.h"
 #include "model.h"
@@ -32,7 +35,8 @@ typedef struct {
 } Motor;
 
 typedef struct {
-    double ratio, eta;                      /* engaged gear */
+    int neutral;
+    double ratio, eta;                      /* engaged gear (ratio 0 in neutral) */
     double w_wh, w_gbo, w_gbi, w_m2, w_e;   /* shaft speeds, rad/s */
     double t_e, t_e_max, t_e_min, t_acc, fuel;
     double t_cl_in, t_cl_out, cap;
@@ -41,7 +45,7 @@ typedef struct {
     double voc, r_dis, r_chg, p_dis, p_chg; /* battery */
     double i_b, v_b, p_loss;
     double t_whi, t_brake, t_wh_out;
-    double j_locked, m_eff, accel;
+    double m_eff, accel, alpha_gbi;         /* vehicle and gearbox input accelerations */
     unsigned events;
 } Eval;
 
@@ -200,11 +204,12 @@ static double gear_out(double t_in, double w_in, double n, double eta, double dr
 
 static void driveline(const ModelData *d, const ModelState *s, Eval *e) {
     double rw = d->wheel_radius, fd = d->final_drive_ratio, r2 = d->motor2_reduction_ratio;
-    e->ratio = d->gear == 2 ? d->gear2_ratio : d->gear1_ratio;
+    e->neutral = d->gear == 0;
+    e->ratio = d->gear == 2 ? d->gear2_ratio : (d->gear == 1 ? d->gear1_ratio : 0.0);
     e->eta = d->gear == 2 ? d->gear2_efficiency : d->gear1_efficiency;
     e->w_wh = s->v / rw;                 /* eq. 20 */
     e->w_gbo = e->w_wh * fd;             /* eq. 18 */
-    e->w_gbi = e->w_gbo * e->ratio;      /* eq. 17 */
+    e->w_gbi = e->neutral ? s->w_gbi : e->w_gbo * e->ratio; /* eq. 17 */
     e->w_m2 = e->w_wh * r2;
     e->w_e = s->locked ? e->w_gbi : s->w_e;
 }
@@ -214,19 +219,23 @@ static void clutch(const ModelData *d, const ModelState *s, Eval *e) {
     e->t_acc = d->accessory_power / fmax(w, d->engine_idle_speed) * clamp(w / 10.0, 0.0, 1.0);
     e->t_cl_in = e->t_e - e->t_acc - ENGINE_DRAG * w;
     e->cap = d->clutch_slip_torque_max * d->clutch_cmd;
-    /* eq. 15; when locked, the engine inertia is carried with the vehicle */
+    /* eq. 15; when locked, the engine inertia turns with the gearbox input shaft */
     e->t_cl_out = s->locked ? e->t_cl_in : e->cap * smooth_sign(w - e->w_gbi, SLIP_SMOOTH);
 }
 
 static void vehicle(const ModelData *d, const ModelState *s, Eval *e) {
     double rw = d->wheel_radius, fd = d->final_drive_ratio, r2 = d->motor2_reduction_ratio;
     double m = d->vehicle_mass, g = d->gravity, n = fd * e->ratio;
-    double t_gbo = gear_out(e->t_cl_out + e->t1, e->w_gbi, e->ratio, e->eta, d->gearbox_spin_loss);
+    double t_shaft = e->t_cl_out + e->t1; /* gearbox input torque (eq. 16) */
+    double j_shaft = d->motor1_inertia + d->gearbox_inertia + (s->locked ? d->engine_inertia : 0.0);
+    double t_gbo = 0.0;
+    if (e->neutral)
+        e->alpha_gbi = (t_shaft - d->gearbox_spin_loss * smooth_sign(e->w_gbi, LOSS_SMOOTH)) / j_shaft;
+    else
+        t_gbo = gear_out(t_shaft, e->w_gbi, e->ratio, e->eta, d->gearbox_spin_loss);
     double t_fd = gear_out(t_gbo, e->w_gbo, fd, d->final_drive_efficiency, 0.0);  /* eq. 19 */
     e->t_whi = t_fd + gear_out(e->t2, e->w_m2, r2, d->motor2_reduction_efficiency, 0.0);
-    e->j_locked = d->engine_inertia * n * n;
-    double j = d->wheel_inertia + r2 * r2 * d->motor2_inertia +
-               n * n * (d->motor1_inertia + d->gearbox_inertia) + (s->locked ? e->j_locked : 0.0);
+    double j = d->wheel_inertia + r2 * r2 * d->motor2_inertia + n * n * j_shaft;
     e->m_eff = m + j / (rw * rw);
     double f_drive = e->t_whi / rw - m * g * sin(d->road_grade)                   /* eq. 24 */
                      - 0.5 * d->air_density * d->drag_coefficient * d->frontal_area * s->v *
@@ -242,6 +251,7 @@ static void vehicle(const ModelData *d, const ModelState *s, Eval *e) {
     e->t_brake = share * t_brake;
     e->t_wh_out = e->t_whi - share * (t_roll + t_brake);                            /* eq. 21 */
     e->accel = (f_drive - f_applied) / e->m_eff;                                     /* eq. 23 */
+    if (!e->neutral) e->alpha_gbi = n / rw * e->accel;
 }
 
 static void evaluate(const ModelData *d, Eval *e) {
@@ -260,14 +270,12 @@ static double heat_index(const Motor *m, double h, double t, double w, double dt
     return clamp(h + HEAT_RATE / tc * (fabs(t / cont) - 1.0) * dt, 0.0, 1.0);  /* eq. 12 */
 }
 
-static void clutch_transition(const ModelData *d, ModelState *s, const Eval *e, double v_new,
+static void clutch_transition(const ModelData *d, ModelState *s, const Eval *e, double w_gbi,
                               double dt) {
     int engaged = d->clutch_cmd >= 1.0 - 1e-9;
-    double w_gbi = v_new / d->wheel_radius * d->final_drive_ratio * e->ratio;
     if (s->locked) {
-        /* torque the clutch must carry to keep the engine turning with the gearbox */
-        double t_needed = e->t_cl_in - e->j_locked / (d->final_drive_ratio * e->ratio) *
-                                           e->accel / d->wheel_radius;
+        /* torque the clutch must carry to keep the engine turning with the gearbox input */
+        double t_needed = e->t_cl_in - d->engine_inertia * e->alpha_gbi;
         if (!engaged || fabs(t_needed) > e->cap) {
             s->locked = 0;
             s->w_e = w_gbi;
@@ -290,7 +298,10 @@ void model_substep(ModelData *d, double dt) {
     d->events |= e.events;
     double v_new = s->v + e.accel * dt;
     if (s->v * v_new < 0.0) v_new = 0.0; /* friction stops the vehicle, never reverses it */
-    clutch_transition(d, s, &e, v_new, dt);
+    double w_gbi_new = e.neutral ? e.w_gbi + e.alpha_gbi * dt
+                                 : v_new / d->wheel_radius * d->final_drive_ratio * e.ratio;
+    clutch_transition(d, s, &e, w_gbi_new, dt);
+    s->w_gbi = w_gbi_new;
     Motor m1 = motor1(d), m2 = motor2(d);
     s->h1 = heat_index(&m1, s->h1, e.t1, e.w_gbi, dt, d->motor1_time_constant);
     s->h2 = heat_index(&m2, s->h2, e.t2, e.w_m2, dt, d->motor2_time_constant);
@@ -321,6 +332,8 @@ void model_initialize(ModelData *d) {
     ModelState *s = &d->s;
     s->v = d->vehicle_speed_init;
     s->w_e = 0.0;
+    s->w_gbi = d->vehicle_speed_init / d->wheel_radius * d->final_drive_ratio *
+               (d->gear == 2 ? d->gear2_ratio : (d->gear == 1 ? d->gear1_ratio : 0.0));
     s->soc = d->battery_soc_init;
     s->temp = d->battery_temperature_init;
     s->h1 = 0.0;
