@@ -212,6 +212,13 @@ class Plant:
         """View of the output values of one type, in the order of `output_names`."""
         return self._outputs[vtype][1].array
 
+    def reader(self, name: str) -> tuple[np.ndarray, int]:
+        """The buffer an output of any type lives in after each step, and its position."""
+        if name not in self._out_index:
+            self._variable(name, ["output"])
+        vtype, i = self._out_index[name]
+        return self._outputs[vtype][1].array, i
+
     def output_index(self, name: str) -> int:
         """Position of a Real output in `outputs()`."""
         vtype, i = self._out_index.get(name) or (None, -1)

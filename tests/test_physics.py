@@ -251,12 +251,24 @@ def test_series_mode_engine_and_motor1_charge_the_battery_in_neutral(fmu):
 
     def genset(plant):
         started = plant.get("engine_speed") > 0.9 * plant.parameter("engine_idle_speed")
-        return {"gear": 0, "engine_on": 1, "engine_throttle": 0.4, "wheel_brake_cmd": 1.0,
-                "clutch_cmd": 1.0 if started else 0.0,
-                "motor1_cmd": -0.25 if plant.time > 3 else 0.0}
+        return {
+            "gear": 0,
+            "engine_on": 1,
+            "engine_throttle": 0.4,
+            "wheel_brake_cmd": 1.0,
+            "clutch_cmd": 1.0 if started else 0.0,
+            "motor1_cmd": -0.25 if plant.time > 3 else 0.0,
+        }
 
-    signals = ("vehicle_speed", "engine_speed", "motor1_speed", "battery_soc", "battery_current",
-               "motor1_torque", "engine_torque")
+    signals = (
+        "vehicle_speed",
+        "engine_speed",
+        "motor1_speed",
+        "battery_soc",
+        "battery_current",
+        "motor1_torque",
+        "engine_torque",
+    )
     r = drive(fmu, genset, 20.0, signals=signals)
     assert np.all(r["vehicle_speed"] == 0.0)
     late = r.time > 10

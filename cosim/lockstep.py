@@ -1,0 +1,75 @@
+"""The in-process lockstep scheduler: one virtual clock, the two-phase tick.
+
+At tick k every node first takes in all frames sent in tick k-1 (receive phase), then steps
+and sends its own (transmit phase). A value crosses one hop per tick, as on a periodic bus,
+and nothing depends on the order in which nodes are called: received frames are put in a
+canonical order (by frame ID, stable, so one sender's frames keep their order) before any
+node sees them. The multi-process scheduler (`cosim.multiproc`) keeps the same contract.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+
+import can
+
+from cosim.node import NodeRuntime
+
+
+def _frame_id(frame: can.Message) -> int:
+    return frame.arbitration_id
+
+
+def canonical(frames: list[can.Message]) -> list[can.Message]:
+    """Frames of one tick in the order every backend delivers them: by ID, stable."""
+    if len(frames) > 1:
+        frames.sort(key=_frame_id)
+    return frames
+
+
+def drain(bus: can.BusABC) -> list[can.Message]:
+    """Everything waiting on a bus now."""
+    fast = getattr(bus, "drain", None)
+    if fast is not None:
+        return fast()
+    frames = []
+    recv = bus.recv
+    while (frame := recv(0.0)) is not None:
+        frames.append(frame)
+    return frames
+
+
+class Pacer:
+    """Holds tick k until ``k dt / factor`` seconds of wall time have passed."""
+
+    def __init__(self, dt: float, factor: float | None):
+        self.period = dt / factor if factor else 0.0
+        self.start = time.monotonic()
+
+    def wait(self, tick: int) -> None:
+        if self.period:
+            delay = self.start + tick * self.period - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+
+
+def run_in_process(
+    runtimes: Sequence[NodeRuntime],
+    n_ticks: int,
+    realtime: float | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> None:
+    """Runs ticks 0 .. n_ticks-1 of runtimes that share one in-process bus channel."""
+    pacer = Pacer(runtimes[0].dt, realtime)
+    for k in range(n_ticks):
+        pacer.wait(k)
+        for rt in runtimes:
+            frames = drain(rt.bus)
+            rt.inputs.tick = k
+            if frames:
+                rt.deliver(k, canonical(frames))
+        for rt in runtimes:
+            rt.transmit(k)
+        if progress is not None and k % 1000 == 0:
+            progress(k)

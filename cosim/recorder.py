@@ -1,0 +1,103 @@
+"""The logger: a passive node that hears every frame, writes the bus trace with python-can's
+writers and samples the monitored signals S1..S25 of Table 3 as decoded from the bus."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+import can
+import numpy as np
+
+from cosim.codec import Database
+from cosim.node import Inputs, Node, NodeContext
+
+#: Simulation-control messages: not part of the vehicle's bus, never traced or sampled.
+CONTROL = ("Sim_Sync", "Sim_Ack")
+TRACE_SUFFIXES = (".blf", ".asc")
+
+
+class Recorder(Node):
+    """Samples S1..S25 every ``sample_period`` and, with ``trace_dir``, writes ``trace.blf``
+    and ``trace.asc`` (as ``.part`` files until `close` renames them)."""
+
+    name = "logger"
+    decode_frames = False  # frames are decoded only when a sample is taken
+
+    def __init__(
+        self, db: Database, n_ticks: int, sample_period: float = 0.1, trace_dir: Path | None = None
+    ):
+        self.db = db
+        self.rx = tuple(c.name for c in db.codecs if c.name not in CONTROL)
+        self.monitored = db.monitored_signals()
+        self.n_ticks = n_ticks
+        self.sample_period = sample_period
+        self.trace_dir = trace_dir
+        self.writers: list[tuple[can.io.generic.MessageWriter, Path]] = []
+        self.frames = 0
+
+    def start(self, ctx: NodeContext) -> None:
+        self.dt = ctx.dt
+        self.every = round(self.sample_period / ctx.dt)
+        if self.every < 1 or abs(self.every * ctx.dt - self.sample_period) > 1e-9:
+            raise ValueError(
+                f"sample period {self.sample_period} s is not a multiple of the tick {ctx.dt} s"
+            )
+        n = (self.n_ticks - 1) // self.every + 1
+        self.samples = np.zeros((n, len(self.monitored)))
+        self.times = np.arange(n) * self.sample_period
+        self._names = [name for _, name, _ in self.monitored]
+        self._latest: dict[str, float] = {}
+        if self.trace_dir is not None:
+            self.trace_dir.mkdir(parents=True, exist_ok=True)
+            for suffix in TRACE_SUFFIXES:
+                part = self.trace_dir / f"trace{suffix}.part"
+                writer = (can.BLFWriter if suffix == ".blf" else can.ASCWriter)(part)
+                self.writers.append((writer, part))
+
+    def on_frame(self, tick: int, frame: can.Message, values) -> None:
+        self.frames += 1
+        if not self.writers:
+            return
+        t = (tick - 1) * self.dt  # sent in the tick before
+        if frame.timestamp != t:  # a backend that stamps receive time: restore virtual time
+            frame = can.Message(
+                timestamp=t,
+                arbitration_id=frame.arbitration_id,
+                is_extended_id=frame.is_extended_id,
+                dlc=frame.dlc,
+                is_remote_frame=frame.is_remote_frame,
+                is_error_frame=frame.is_error_frame,
+                data=frame.data,
+                check=False,
+            )
+        for writer, _ in self.writers:
+            writer.on_message_received(frame)
+
+    def step(self, t: float, rx: Inputs) -> Mapping[str, Mapping[str, float]]:
+        k = rx.tick
+        if k % self.every == 0:
+            values: dict[str, float] = {}
+            for name, frame in rx.frames.items():
+                with contextlib.suppress(ValueError):  # a short frame: keep the last good values
+                    values.update(self.db.by_name[name].decode(frame.data))
+            self._latest.update(values)
+            self.samples[k // self.every] = [self._latest.get(n, 0.0) for n in self._names]
+        return {}
+
+    def close(self, keep: bool = True) -> list[Path]:
+        """Stops the trace writers; renames the traces into place if ``keep``."""
+        done = []
+        for writer, part in self.writers:
+            writer.stop()
+            final = part.with_suffix("")
+            if keep:
+                os.replace(part, final)
+                done.append(final)
+        self.writers = []
+        return done
+
+    def finish(self) -> dict:
+        return {"frames_logged": self.frames}

@@ -1,0 +1,217 @@
+"""Running a set of nodes on a bus and writing the run folder.
+
+A run folder holds:
+- ``signals.parquet``: the monitored signals S1..S25 at 0.1 s as decoded from the bus, one
+  column per signal (named as in the DBC, with its unit and S-number in the field metadata);
+- ``trace.blf`` and ``trace.asc`` (when asked): every data frame, through python-can's writers;
+- ``manifest.json``: what reproduces the run (scenario, seed, versions, hashes of the FMU and
+  of every file) and its summary. It is written last, so a folder without it, or with
+  ``"complete": false``, is a run that did not finish.
+Every file is written under a temporary name and renamed into place.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import platform
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from cosim import codec as codec_mod
+from cosim.files import atomic_write
+from cosim.lockstep import run_in_process
+from cosim.node import Node, NodeContext, NodeRuntime, rx_filters
+from cosim.recorder import Recorder
+
+log = logging.getLogger("rbs.run")
+
+#: Backends that run every node in this process.
+IN_PROCESS = ("rbs_local", "virtual")
+#: Backends with one process per node.
+MULTI_PROCESS = ("udp_multicast", "socketcan")
+BACKENDS = IN_PROCESS + MULTI_PROCESS
+
+
+@dataclass
+class BusSpec:
+    """Which python-can interface carries the run, and its settings."""
+
+    interface: str = "rbs_local"
+    channel: str | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def open(self, filters: list[dict] | None = None) -> can.BusABC:
+        """A bus connection; ``filters`` are applied only where the interface routes by ID
+        (rbs_local) or filters in the kernel (socketcan). python-can's software filtering
+        makes ``recv(0)`` return None at the first frame it filters out, with more waiting,
+        which would let frames slip into the next tick: the node runtime ignores frames it
+        does not receive instead."""
+        channel = self.channel or _DEFAULT_CHANNEL[self.interface]
+        extra: dict[str, Any] = {"preserve_timestamps": True} if self.interface == "virtual" else {}
+        if filters is not None and self.interface in ("rbs_local", "socketcan"):
+            extra["can_filters"] = filters
+        return can.Bus(interface=self.interface, channel=channel, **extra, **self.options)
+
+
+_DEFAULT_CHANNEL = {
+    "rbs_local": "rbs",
+    "virtual": "rbs",
+    "udp_multicast": "239.74.163.2",
+    "socketcan": "vcan0",
+}
+
+
+@dataclass
+class RunResult:
+    """What a finished run produced."""
+
+    times: np.ndarray
+    signals: np.ndarray  # samples x monitored signals
+    names: list[str]
+    summary: dict[str, Any]
+    wall_time: float
+    out: Path | None = None
+
+    def signal(self, name: str) -> np.ndarray:
+        return self.signals[:, self.names.index(name)]
+
+
+def execute(
+    nodes: Sequence[Node],
+    ctx: NodeContext,
+    n_ticks: int,
+    bus: BusSpec,
+    out: Path | None = None,
+    trace: bool = False,
+    realtime: float | None = None,
+    progress: Callable[[int], None] | None = None,
+    describe: dict[str, Any] | None = None,
+) -> RunResult:
+    """Runs ``nodes`` in this process for ticks 0 .. n_ticks-1 and writes the run folder."""
+    db = codec_mod.load()
+    recorder = Recorder(db, n_ticks, trace_dir=out if trace else None)
+    runtimes, buses = [], []
+    started = time.perf_counter()
+    try:
+        for node in [*nodes, recorder]:
+            buses.append(bus.open(rx_filters(db, node.rx)))
+            runtimes.append(NodeRuntime(node, db, buses[-1], ctx.dt))
+        for rt in runtimes:
+            rt.start(ctx)
+        run_in_process(runtimes, n_ticks, realtime, progress)
+        summary = {rt.node.name: rt.finish() for rt in runtimes}
+    except BaseException as exc:
+        recorder.close(keep=False)
+        if out is not None:
+            write_manifest(
+                out, describe or {}, {}, complete=False, error=repr(exc), backend=bus.interface
+            )
+        raise
+    finally:
+        for b in buses:
+            b.shutdown()
+    wall = time.perf_counter() - started
+    return finish(recorder, summary, wall, out, describe or {}, bus.interface)
+
+
+def finish(
+    recorder: Recorder,
+    summary: dict,
+    wall: float,
+    out: Path | None,
+    describe: dict[str, Any],
+    backend: str,
+) -> RunResult:
+    """Writes the signals, renames the traces into place and writes the manifest."""
+    names = [name for _, name, _ in recorder.monitored]
+    result = RunResult(recorder.times, recorder.samples, names, summary, wall, out)
+    if out is not None:
+        write_signals(out / "signals.parquet", recorder)
+        recorder.close(keep=True)
+        write_manifest(out, describe, summary, complete=True, backend=backend, wall=wall)
+    return result
+
+
+def write_signals(path: Path, recorder: Recorder) -> None:
+    """S1..S25 as Parquet: a time column, then one column per monitored signal."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    fields = [pa.field("time", pa.float64(), metadata={"unit": "s"})]
+    columns = [pa.array(recorder.times)]
+    for i, (number, name, unit) in enumerate(recorder.monitored):
+        fields.append(
+            pa.field(name, pa.float64(), metadata={"unit": unit, "monitored": f"S{number}"})
+        )
+        columns.append(pa.array(recorder.samples[:, i]))
+    table = pa.Table.from_arrays(columns, schema=pa.schema(fields))
+    with atomic_write(path, "wb") as f:
+        pq.write_table(table, f)
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("rbs-testbed", "python-can", "cantools", "fmpy", "numpy", "pyarrow"):
+        with contextlib.suppress(PackageNotFoundError):
+            out[pkg] = version(pkg)
+    return out
+
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def write_manifest(
+    out: Path,
+    describe: dict[str, Any],
+    summary: dict,
+    complete: bool,
+    backend: str,
+    wall: float | None = None,
+    error: str | None = None,
+) -> None:
+    """manifest.json: written last, so that its presence with complete=true marks a run done."""
+    files = {
+        p.name: sha256(p)
+        for p in sorted(out.iterdir())
+        if p.is_file() and p.name != "manifest.json" and not p.name.endswith(".part")
+    }
+    manifest = {
+        "complete": complete,
+        **describe,
+        "backend": backend,
+        "versions": _versions(),
+        "platform": sys.platform,
+        "files": files,
+        "summary": summary,
+    }
+    if wall is not None:
+        manifest["wall_time_s"] = round(wall, 3)
+    if error:
+        manifest["error"] = error
+    with atomic_write(out / "manifest.json") as f:
+        json.dump(manifest, f, indent=2, default=_jsonable)
+        f.write("\n")
+
+
+def _jsonable(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, Path):
+        return str(x)
+    raise TypeError(f"not JSON-able: {type(x).__name__}")

@@ -1,0 +1,227 @@
+"""The plant on the bus: actuator commands in, sensor frames out, the FMU stepped in between.
+
+At tick k (time t) the node sends the sensors as they stand at t, with seeded Gaussian noise
+of variance 0.6 % of each signal's square (the paper's Section IV, SNR 22.2 dB) if the run
+asks for it, then applies the latest commands and steps the FMU from t to t + dt.
+"""
+
+from __future__ import annotations
+
+import math
+
+from cosim.node import Inputs, Node, NodeContext
+from plant.instance import Plant
+
+NOISE_VARIANCE = 0.006  # of the signal's square
+
+#: Sensor frames: DBC signal -> (FMU output, offset added). Temperatures go on the bus in degC.
+SENSORS: dict[str, dict[str, tuple[str, float]]] = {
+    "Batt_Sensors": {
+        "Battery_Current": ("battery_current", 0.0),
+        "Battery_Temperature": ("battery_temperature", -273.15),
+        "Battery_Voltage": ("battery_voltage", 0.0),
+    },
+    "Engine_Sensors": {
+        "Engine_Speed": ("engine_speed", 0.0),
+        "Clutch_Input_Speed": ("clutch_input_speed", 0.0),
+        "Mech_Accessory_Torque": ("accessory_torque", 0.0),
+    },
+    "Engine_Limits": {
+        "Engine_Torque": ("engine_torque", 0.0),
+        "Engine_Torque_Max_Avail": ("engine_torque_max", 0.0),
+        "Engine_Torque_Min_Avail": ("engine_torque_min", 0.0),
+    },
+    "Motor1_Sensors": {
+        "Motor1_Speed": ("motor1_speed", 0.0),
+        "Motor1_Current": ("motor1_current", 0.0),
+        "Motor1_Torque": ("motor1_torque", 0.0),
+    },
+    "Motor1_Limits": {
+        "Motor1_Torque_Max_Avail": ("motor1_torque_max", 0.0),
+        "Motor1_Torque_Min_Avail": ("motor1_torque_min", 0.0),
+    },
+    "Motor2_Sensors": {
+        "Motor2_Speed": ("motor2_speed", 0.0),
+        "Motor2_Current": ("motor2_current", 0.0),
+        "Motor2_Torque": ("motor2_torque", 0.0),
+    },
+    "Motor2_Limits": {
+        "Motor2_Torque_Max_Avail": ("motor2_torque_max", 0.0),
+        "Motor2_Torque_Min_Avail": ("motor2_torque_min", 0.0),
+    },
+    "Driveline_Sensors": {
+        "Gearbox_Speed": ("gearbox_speed", 0.0),
+        "Clutch_Output_Speed": ("clutch_output_speed", 0.0),
+        "Wheel_Input_Speed": ("wheel_input_speed", 0.0),
+        "Clutch_Locked": ("clutch_locked", 0.0),
+    },
+    "Wheel_Sensors": {
+        "Wheel_Output_Speed": ("wheel_output_speed", 0.0),
+        "Wheel_Torque": ("wheel_torque", 0.0),
+        "Vehicle_Speed": ("vehicle_speed", 0.0),
+    },
+}
+#: What the model reports about itself rather than measures, and states: never noisy.
+EXACT = {
+    "Motor1_Torque_Max_Avail",
+    "Motor1_Torque_Min_Avail",
+    "Motor2_Torque_Max_Avail",
+    "Motor2_Torque_Min_Avail",
+    "Engine_Torque",
+    "Engine_Torque_Max_Avail",
+    "Engine_Torque_Min_Avail",
+    "Clutch_Locked",
+}
+#: Actuator commands: FMU input <- (DBC signal, value before the first frame).
+COMMANDS = {
+    "engine_on": ("Engine_On", 0.0),
+    "engine_throttle": ("Engine_Command", 0.0),
+    "clutch_cmd": ("Clutch_Command", 0.0),
+    "gear": ("Gear_Command", 1.0),
+    "motor1_cmd": ("Motor1_Command", 0.0),
+    "motor2_cmd": ("Motor2_Command", 0.0),
+    "wheel_brake_cmd": ("Wheel_Command", 0.0),
+}
+
+
+class PlantNode(Node):
+    """The powertrain FMU as a node."""
+
+    name = "plant"
+    dbc_node = "Plant"
+    rx = ("Transmission_Cmd", "Engine_Cmd", "Motor1_Cmd", "Motor2_Cmd", "Wheel_Cmd")
+    tx = tuple(SENSORS)
+
+    def start(self, ctx: NodeContext) -> None:
+        scenario = ctx.scenario
+        self.plant = Plant(
+            ctx.options.get("fmu"),
+            parameters=getattr(scenario, "parameters", {}),
+            step=ctx.dt,
+            start_time=0.0,
+        )
+        self.noise = bool(getattr(scenario, "noise", False))
+        self.rng = ctx.rng("plant")
+        self._frames = [
+            (
+                msg,
+                [
+                    (sig, *self.plant.reader(out), off, sig not in EXACT)
+                    for sig, (out, off) in sigs.items()
+                ],
+            )
+            for msg, sigs in SENSORS.items()
+        ]
+        self._n_noisy = sum(s[-1] for _, sigs in self._frames for s in sigs)
+        self.grade = getattr(scenario, "grade", 0.0)
+        self.metrics = Metrics(self.plant, getattr(scenario, "cycle", None), ctx.dt)
+        self.plant.set(road_grade=self.grade)
+
+    def step(self, t: float, rx: Inputs):
+        out = self._sensors()
+        values = rx.values
+        self.plant.set(
+            **{name: values.get(sig, default) for name, (sig, default) in COMMANDS.items()}
+        )
+        self.plant.step()
+        self.metrics.update(t + self.plant.step_size)
+        return out
+
+    def _sensors(self) -> dict[str, dict[str, float]]:
+        noise = None
+        if self.noise:
+            noise = (self.rng.standard_normal(self._n_noisy) * math.sqrt(NOISE_VARIANCE)).tolist()
+        out, i = {}, 0
+        for msg, signals in self._frames:
+            frame = {}
+            for sig, buffer, index, offset, noisy in signals:
+                x = float(buffer[index]) + offset
+                if noise is not None and noisy:
+                    x += abs(x) * noise[i]
+                    i += 1
+                frame[sig] = x
+            out[msg] = frame
+        return out
+
+    def finish(self) -> dict:
+        summary = self.metrics.summary()
+        self.plant.close()
+        return summary
+
+
+class Metrics:
+    """Figures of a run from the plant's true (noise-free) outputs."""
+
+    def __init__(self, plant: Plant, cycle, dt: float):
+        self.p, self.cycle, self.dt = plant, cycle, dt
+        ix = plant.output_index
+        self.i = {
+            n: ix(n)
+            for n in (
+                "vehicle_speed",
+                "battery_soc",
+                "battery_voltage",
+                "battery_current",
+                "wheel_torque",
+                "wheel_output_speed",
+                "engine_fuel_rate",
+                "engine_torque",
+                "engine_torque_max",
+                "engine_speed",
+                "motor1_torque",
+                "motor2_torque",
+                "motor1_torque_max",
+                "motor1_torque_min",
+                "motor2_torque_max",
+                "motor2_torque_min",
+                "brake_torque",
+            )
+        }
+        y = plant.outputs()
+        self.soc0 = self.soc_min = self.soc_max = float(y[self.i["battery_soc"]])
+        self.sq_err = self.n = 0.0
+        self.e_braking = self.e_regen = self.fuel = self.engine_time = 0.0
+        self.limit_excess = 0.0
+
+    def update(self, t: float) -> None:
+        y, i = self.p.outputs(), self.i
+        if self.cycle is not None:
+            err = y[i["vehicle_speed"]] - self.cycle.speed(t)
+            self.sq_err += err * err
+            self.n += 1
+        soc = y[i["battery_soc"]]
+        self.soc_min, self.soc_max = min(self.soc_min, soc), max(self.soc_max, soc)
+        p_wheel = y[i["wheel_torque"]] * y[i["wheel_output_speed"]]
+        if p_wheel < 0.0:  # the vehicle is being braked: how much of it reaches the battery
+            self.e_braking -= p_wheel * self.dt
+            self.e_regen += max(-y[i["battery_voltage"]] * y[i["battery_current"]], 0.0) * self.dt
+        self.fuel += y[i["engine_fuel_rate"]] * self.dt
+        if y[i["engine_torque"]] > 0:
+            self.engine_time += self.dt
+        cranking = y[i["engine_speed"]] < 40.0  # the starter adds its torque
+        excess = max(
+            0.0 if cranking else y[i["engine_torque"]] - y[i["engine_torque_max"]],
+            y[i["motor1_torque"]] - y[i["motor1_torque_max"]],
+            y[i["motor1_torque_min"]] - y[i["motor1_torque"]],
+            y[i["motor2_torque"]] - y[i["motor2_torque_max"]],
+            y[i["motor2_torque_min"]] - y[i["motor2_torque"]],
+        )
+        self.limit_excess = max(self.limit_excess, excess)
+
+    def summary(self) -> dict:
+        y = self.p.outputs()
+        soc = float(y[self.i["battery_soc"]])
+        return {
+            "speed_rms_error_kmh": 3.6 * math.sqrt(self.sq_err / self.n) if self.n else None,
+            "soc_start": self.soc0,
+            "soc_end": soc,
+            "soc_min": self.soc_min,
+            "soc_max": self.soc_max,
+            "braking_energy_kJ": self.e_braking / 1e3,
+            "regenerated_energy_kJ": self.e_regen / 1e3,
+            "regeneration_share": self.e_regen / self.e_braking if self.e_braking else None,
+            "fuel_kg": self.fuel,
+            "engine_on_s": self.engine_time,
+            "distance_km": float(y[self.p.output_index("distance")]) / 1e3,
+            "torque_limit_excess_Nm": float(self.limit_excess),
+        }

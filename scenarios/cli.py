@@ -1,0 +1,122 @@
+"""``rbs run``: one scenario on the bus, written to a run folder."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from cosim.run import BACKENDS
+
+
+def add_run_command(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run",
+        help="run a scenario: driver, six ECUs and the plant on a CAN bus",
+        description="Run a scenario in closed loop: the driver model, the six ECUs and the plant "
+        "FMU exchange CAN frames defined by dbc/rbs.dbc. Writes signals.parquet (S1..S25 at "
+        "0.1 s, decoded from the bus), manifest.json and, with --trace, trace.blf and trace.asc.",
+    )
+    p.add_argument(
+        "scenario",
+        nargs="?",
+        default="profile1",
+        help="a scenario .toml file or a built-in name (default: profile1)",
+    )
+    p.add_argument(
+        "--out", type=Path, metavar="DIR", help="run folder (default: runs/SCENARIO_NAME)"
+    )
+    p.add_argument(
+        "--duration", type=float, metavar="S", help="simulated seconds (default: the scenario's)"
+    )
+    p.add_argument("--seed", type=int, help="seed of every random number (default: the scenario's)")
+    p.add_argument("--no-noise", action="store_true", help="switch the sensor noise off")
+    p.add_argument(
+        "--bus",
+        choices=BACKENDS,
+        default="rbs_local",
+        help="python-can interface: rbs_local (in-process, zero-copy, default), "
+        "virtual (python-can's in-process bus), udp_multicast or socketcan (one "
+        "process per node)",
+    )
+    p.add_argument("--channel", help="bus channel (default: rbs, 239.74.163.2 or vcan0)")
+    p.add_argument(
+        "--realtime",
+        type=float,
+        metavar="FACTOR",
+        help="pace ticks by the wall clock, FACTOR times real time (default: as fast as possible)",
+    )
+    p.add_argument("--trace", action="store_true", help="also write trace.blf and trace.asc")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from cosim.errors import ConfigError
+    from cosim.run import BusSpec
+    from scenarios.run import run
+    from scenarios.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    changes = {}
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise ConfigError(f"--duration must be positive, got {args.duration}")
+        changes["duration"] = args.duration
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    if args.no_noise:
+        changes["noise"] = False
+    if args.realtime is not None and not args.realtime > 0:
+        raise ConfigError(f"--realtime must be positive, got {args.realtime}")
+    scenario = scenario.replace(**changes)
+    out = args.out or Path("runs") / scenario.name
+    out.mkdir(parents=True, exist_ok=True)
+    bar = tqdm(
+        total=scenario.n_ticks,
+        unit="tick",
+        unit_scale=True,
+        disable=not sys.stderr.isatty(),
+        desc=scenario.name,
+    )
+    last = [0]
+
+    def progress(k: int) -> None:
+        bar.update(k - last[0])
+        last[0] = k
+
+    try:
+        result = run(
+            scenario,
+            out,
+            BusSpec(args.bus, args.channel),
+            trace=args.trace,
+            realtime=args.realtime,
+            progress=progress,
+        )
+    finally:
+        bar.close()
+    plant = result.summary.get("plant", {})
+    rtf = scenario.duration / result.wall_time
+    print(
+        f"{scenario.name}: {scenario.duration:g} s on {args.bus} in {result.wall_time:.1f} s "
+        f"({rtf:.0f}x real time)"
+    )
+    if plant.get("speed_rms_error_kmh") is not None:
+        print(
+            f"  speed tracking RMS error {plant['speed_rms_error_kmh']:.2f} km/h over "
+            f"{plant['distance_km']:.2f} km"
+        )
+    print(
+        f"  SOC {100 * plant['soc_start']:.1f} % -> {100 * plant['soc_end']:.1f} % "
+        f"(range {100 * plant['soc_min']:.1f}-{100 * plant['soc_max']:.1f} %)"
+    )
+    if plant.get("regeneration_share") is not None:
+        print(
+            f"  braking energy {plant['braking_energy_kJ']:.0f} kJ, "
+            f"{100 * plant['regeneration_share']:.0f} % of it regenerated into the battery"
+        )
+    print(f"  fuel {1000 * plant['fuel_kg']:.0f} g, engine on {plant['engine_on_s']:.0f} s")
+    print(f"wrote {out}")
+    return 0

@@ -1,0 +1,107 @@
+"""Drive cycles: the CSV files in ``cycles/`` (see its SOURCES.md), the paper's two
+profiles built from them, and any user CSV of ``time_s,speed_mps``."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from cosim.errors import ConfigError
+
+CYCLE_DIR = Path(__file__).resolve().parent / "cycles"
+PROFILE_LENGTH = 1400.0
+#: The paper's driver profiles (Figs. 11-12), rebuilt from public cycles: Profile 1 is UDDS,
+#: Profile 2 HWFET then US06, each followed by standstill to 1400 s.
+PROFILES = {"profile1": ("udds",), "profile2": ("hwfet", "us06")}
+
+
+class Cycle:
+    """A speed trace, linearly interpolated, held at its last value after its end."""
+
+    def __init__(self, name: str, time: np.ndarray, speed: np.ndarray):
+        self.name = name
+        self.time = np.asarray(time, dtype=float)
+        self.values = np.asarray(speed, dtype=float)
+        self.duration = float(self.time[-1])
+        steps = np.diff(self.time)
+        self._uniform = bool(np.allclose(steps, steps[0])) if len(steps) else False
+        self._step = float(steps[0]) if self._uniform else 0.0
+        self._list = self.values.tolist()
+
+    def speed(self, t: float) -> float:
+        """Speed demanded at time t, m/s."""
+        if not self._uniform:
+            return float(np.interp(t, self.time, self.values))
+        x = (t - self.time[0]) / self._step
+        if x <= 0.0:
+            return self._list[0]
+        i = int(x)
+        if i >= len(self._list) - 1:
+            return self._list[-1]
+        a = self._list[i]
+        return a + (x - i) * (self._list[i + 1] - a)
+
+
+def read_csv(path: Path) -> Cycle:
+    """A cycle from a CSV file with columns time_s and speed_mps."""
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the drive cycle: {exc.strerror}") from None
+    if not rows or not {"time_s", "speed_mps"} <= set(rows[0]):
+        raise ConfigError(f"{path}: a drive cycle needs the columns time_s,speed_mps")
+    try:
+        time = np.array([float(r["time_s"]) for r in rows])
+        speed = np.array([float(r["speed_mps"]) for r in rows])
+    except (TypeError, ValueError):
+        bad = next(i for i, r in enumerate(rows, 2) if not _numbers(r))
+        raise ConfigError(f"{path}: line {bad}: time_s and speed_mps must be numbers") from None
+    if np.any(np.diff(time) <= 0) or not np.all(np.isfinite(speed)):
+        raise ConfigError(f"{path}: time_s must increase and speed_mps be finite")
+    return Cycle(path.stem, time, speed)
+
+
+def _numbers(row: dict) -> bool:
+    try:
+        float(row["time_s"]), float(row["speed_mps"])
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def concatenate(name: str, cycles: list[Cycle], length: float | None = None) -> Cycle:
+    """Cycles one after the other (each 1 s after the last ends), then standstill to length."""
+    times, speeds, t0 = [], [], 0.0
+    for c in cycles:
+        times.append(c.time - c.time[0] + t0)
+        speeds.append(c.values)
+        t0 = times[-1][-1] + 1.0
+    time, speed = np.concatenate(times), np.concatenate(speeds)
+    if length is not None and time[-1] < length:
+        extra = np.arange(time[-1] + 1.0, length + 0.5, 1.0)
+        time, speed = np.concatenate([time, extra]), np.concatenate([speed, np.zeros(len(extra))])
+    return Cycle(name, time, speed)
+
+
+def builtin() -> list[str]:
+    """Names of the built-in cycles and profiles."""
+    return sorted([p.stem for p in CYCLE_DIR.glob("*.csv")] + list(PROFILES))
+
+
+def load_cycle(spec: str, base: Path | None = None) -> Cycle:
+    """A built-in cycle or profile by name, or a CSV by path (relative to ``base``)."""
+    if spec in PROFILES:
+        return concatenate(
+            spec, [read_csv(CYCLE_DIR / f"{n}.csv") for n in PROFILES[spec]], PROFILE_LENGTH
+        )
+    if (CYCLE_DIR / f"{spec}.csv").exists():
+        return read_csv(CYCLE_DIR / f"{spec}.csv")
+    path = Path(spec)
+    if base is not None and not path.is_absolute():
+        path = base / path
+    if path.suffix.lower() == ".csv" or path.exists():
+        return read_csv(path)
+    raise ConfigError(f"no drive cycle '{spec}': give a CSV path or one of {', '.join(builtin())}")
