@@ -29,8 +29,10 @@ import can
 import numpy as np
 
 from cosim import codec as codec_mod
+from cosim.errors import ConfigError
 from cosim.files import atomic_write
 from cosim.lockstep import run_in_process
+from cosim.multiproc import Control, Scheduler
 from cosim.node import Node, NodeContext, NodeRuntime, rx_filters
 from cosim.recorder import Recorder
 
@@ -57,14 +59,14 @@ class BusSpec:
         makes ``recv(0)`` return None at the first frame it filters out, with more waiting,
         which would let frames slip into the next tick: the node runtime ignores frames it
         does not receive instead."""
-        channel = self.channel or _DEFAULT_CHANNEL[self.interface]
+        channel = self.channel or DEFAULT_CHANNEL[self.interface]
         extra: dict[str, Any] = {"preserve_timestamps": True} if self.interface == "virtual" else {}
         if filters is not None and self.interface in ("rbs_local", "socketcan"):
             extra["can_filters"] = filters
         return can.Bus(interface=self.interface, channel=channel, **extra, **self.options)
 
 
-_DEFAULT_CHANNEL = {
+DEFAULT_CHANNEL = {
     "rbs_local": "rbs",
     "virtual": "rbs",
     "udp_multicast": "239.74.163.2",
@@ -97,10 +99,31 @@ def execute(
     realtime: float | None = None,
     progress: Callable[[int], None] | None = None,
     describe: dict[str, Any] | None = None,
+    spawn: Callable[[str, int], list[str]] | None = None,
+    control: Control | None = None,
 ) -> RunResult:
-    """Runs ``nodes`` in this process for ticks 0 .. n_ticks-1 and writes the run folder."""
+    """Runs ``nodes`` for ticks 0 .. n_ticks-1 and writes the run folder: all in this
+    process on an in-process bus, or one process per node (started by ``spawn(name,
+    index)``, with the logger here) on a multi-process one."""
     db = codec_mod.load()
     recorder = Recorder(db, n_ticks, trace_dir=out if trace else None)
+    if bus.interface in MULTI_PROCESS:
+        if spawn is None or out is None:
+            raise ConfigError(f"a run on {bus.interface} needs a run folder and node processes")
+        names = [n.name for n in nodes]
+        return _execute_processes(
+            names,
+            recorder,
+            ctx,
+            n_ticks,
+            bus,
+            out,
+            realtime,
+            progress,
+            describe or {},
+            spawn,
+            control or Control(),
+        )
     runtimes, buses = [], []
     started = time.perf_counter()
     try:
@@ -123,6 +146,39 @@ def execute(
             b.shutdown()
     wall = time.perf_counter() - started
     return finish(recorder, summary, wall, out, describe or {}, bus.interface)
+
+
+def _execute_processes(
+    names: list[str],
+    recorder: Recorder,
+    ctx: NodeContext,
+    n_ticks: int,
+    bus: BusSpec,
+    out: Path,
+    realtime: float | None,
+    progress: Callable[[int], None] | None,
+    describe: dict[str, Any],
+    spawn: Callable[[str, int], list[str]],
+    control: Control,
+) -> RunResult:
+    db = codec_mod.load()
+    data = bus.open()
+    scheduler = Scheduler(names, spawn, db, data, control, ctx.dt)
+    logger = NodeRuntime(recorder, db, data, ctx.dt)
+    started = time.perf_counter()
+    try:
+        scheduler.start()
+        logger.start(ctx)
+        scheduler.run([logger], n_ticks, realtime, progress)
+        summary = {**scheduler.summaries(out), recorder.name: logger.finish()}
+    except BaseException as exc:
+        recorder.close(keep=False)
+        write_manifest(out, describe, {}, complete=False, error=str(exc), backend=bus.interface)
+        raise
+    finally:
+        scheduler.close()
+        data.shutdown()
+    return finish(recorder, summary, time.perf_counter() - started, out, describe, bus.interface)
 
 
 def finish(

@@ -11,7 +11,8 @@ from dataclasses import dataclass, fields
 @dataclass(frozen=True)
 class Calibration:
     """Nominal vehicle data the controllers are calibrated with. A run fills it from the
-    plant FMU's nominal parameters, so a parametric fault changes the plant and not these."""
+    plant FMU's parameters as the scenario builds it, so that a parametric fault changes the
+    plant and not these."""
 
     vehicle_mass: float = 1165.0
     wheel_radius: float = 0.305

@@ -26,6 +26,7 @@ class Strategy:
 
     engine_on_power: float = 30e3  # W at the wheels: the engine helps above this
     engine_off_power: float = 12e3  # W: and may stop below this
+    soc_target: float = 0.6  # charge-sustaining target
     soc_window: float = 0.02  # engine on below target - window, may stop above target
     min_on_time: float = 5.0  # s
     charge_gain: float = 400e3  # W of engine charging power per unit of SOC below target
@@ -77,7 +78,7 @@ class PowertrainController(Node):
     def start(self, ctx: NodeContext) -> None:
         self.cal = calibration(ctx)
         self.dt = ctx.dt
-        self.soc_target = self.cal.battery_soc_init
+        self.soc_target = self.s.soc_target
         self.speed = LowPass(0.1, ctx.dt, 0.0)
         self.power = LowPass(1.0, ctx.dt, 0.0)
         self.gear = 1

@@ -1,4 +1,5 @@
-"""``rbs run``: one scenario on the bus, written to a run folder."""
+"""``rbs run`` (one scenario on the bus, written to a run folder) and ``rbs node`` (one node
+of a multi-process run, as the scheduler starts it)."""
 
 from __future__ import annotations
 
@@ -9,22 +10,12 @@ from pathlib import Path
 from cosim.run import BACKENDS
 
 
-def add_run_command(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "run",
-        help="run a scenario: driver, six ECUs and the plant on a CAN bus",
-        description="Run a scenario in closed loop: the driver model, the six ECUs and the plant "
-        "FMU exchange CAN frames defined by dbc/rbs.dbc. Writes signals.parquet (S1..S25 at "
-        "0.1 s, decoded from the bus), manifest.json and, with --trace, trace.blf and trace.asc.",
-    )
+def _scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "scenario",
         nargs="?",
         default="profile1",
         help="a scenario .toml file or a built-in name (default: profile1)",
-    )
-    p.add_argument(
-        "--out", type=Path, metavar="DIR", help="run folder (default: runs/SCENARIO_NAME)"
     )
     p.add_argument(
         "--duration", type=float, metavar="S", help="simulated seconds (default: the scenario's)"
@@ -35,11 +26,43 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
         "--bus",
         choices=BACKENDS,
         default="rbs_local",
-        help="python-can interface: rbs_local (in-process, zero-copy, default), "
-        "virtual (python-can's in-process bus), udp_multicast or socketcan (one "
-        "process per node)",
+        help="python-can interface: rbs_local (in-process, zero-copy, default), virtual "
+        "(python-can's in-process bus), udp_multicast or socketcan (one process per node)",
     )
     p.add_argument("--channel", help="bus channel (default: rbs, 239.74.163.2 or vcan0)")
+
+
+def _scenario(args: argparse.Namespace):
+    from cosim.errors import ConfigError
+    from scenarios.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    changes: dict = {}
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise ConfigError(f"--duration must be positive, got {args.duration}")
+        changes["duration"] = args.duration
+    if args.seed is not None:
+        if args.seed < 0:
+            raise ConfigError(f"--seed must not be negative, got {args.seed}")
+        changes["seed"] = args.seed
+    if args.no_noise:
+        changes["noise"] = False
+    return scenario.replace(**changes)
+
+
+def add_run_command(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run",
+        help="run a scenario: driver, six ECUs and the plant on a CAN bus",
+        description="Run a scenario in closed loop: the driver model, the six ECUs and the plant "
+        "FMU exchange CAN frames defined by dbc/rbs.dbc. Writes signals.parquet (S1..S25 at "
+        "0.1 s, decoded from the bus), manifest.json and, with --trace, trace.blf and trace.asc.",
+    )
+    _scenario_arguments(p)
+    p.add_argument(
+        "--out", type=Path, metavar="DIR", help="run folder (default: runs/SCENARIO_NAME)"
+    )
     p.add_argument(
         "--realtime",
         type=float,
@@ -47,7 +70,45 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
         help="pace ticks by the wall clock, FACTOR times real time (default: as fast as possible)",
     )
     p.add_argument("--trace", action="store_true", help="also write trace.blf and trace.asc")
+    p.add_argument("--control-loss", type=float, default=0.0, help=argparse.SUPPRESS)
     p.set_defaults(func=_run)
+
+
+def add_node_command(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "node",
+        help="run one node of a multi-process run (started by `rbs run --bus ...`)",
+        description="Run one node (driver, ptc, bcu, engine_ecu, motor1_cu, motor2_cu, brake_cu, "
+        "plant) in this process, in lockstep with the scheduler of `rbs run --bus udp_multicast` "
+        "or `--bus socketcan`. The scheduler starts these itself; the options say which run to "
+        "join.",
+    )
+    p.add_argument("name", help="the node")
+    _scenario_arguments(p)
+    p.add_argument("--port", type=int, help="udp_multicast port of the data bus")
+    p.add_argument("--sync-port", type=int, required=True, help="control port of SYNC frames")
+    p.add_argument("--ack-port", type=int, required=True, help="control port of ACK frames")
+    p.add_argument("--index", type=int, required=True, help="the node's index in the run")
+    p.add_argument("--out", type=Path, metavar="DIR", help="run folder (for the node's summary)")
+    p.add_argument("--control-loss", type=float, default=0.0, help=argparse.SUPPRESS)
+    p.set_defaults(func=_node)
+
+
+def _node(args: argparse.Namespace) -> int:
+    from cosim.multiproc import Control
+    from cosim.run import BusSpec
+    from scenarios.run import serve_node
+
+    options = {"port": args.port} if args.port is not None else {}
+    serve_node(
+        args.name,
+        _scenario(args),
+        BusSpec(args.bus, args.channel, options),
+        Control(sync_port=args.sync_port, ack_port=args.ack_port, loss=args.control_loss),
+        args.index,
+        args.out,
+    )
+    return 0
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -56,21 +117,10 @@ def _run(args: argparse.Namespace) -> int:
     from cosim.errors import ConfigError
     from cosim.run import BusSpec
     from scenarios.run import run
-    from scenarios.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
-    changes = {}
-    if args.duration is not None:
-        if not args.duration > 0:
-            raise ConfigError(f"--duration must be positive, got {args.duration}")
-        changes["duration"] = args.duration
-    if args.seed is not None:
-        changes["seed"] = args.seed
-    if args.no_noise:
-        changes["noise"] = False
+    scenario = _scenario(args)
     if args.realtime is not None and not args.realtime > 0:
         raise ConfigError(f"--realtime must be positive, got {args.realtime}")
-    scenario = scenario.replace(**changes)
     out = args.out or Path("runs") / scenario.name
     out.mkdir(parents=True, exist_ok=True)
     bar = tqdm(
@@ -94,29 +144,35 @@ def _run(args: argparse.Namespace) -> int:
             trace=args.trace,
             realtime=args.realtime,
             progress=progress,
+            control_loss=args.control_loss,
         )
     finally:
         bar.close()
-    plant = result.summary.get("plant", {})
-    rtf = scenario.duration / result.wall_time
     print(
         f"{scenario.name}: {scenario.duration:g} s on {args.bus} in {result.wall_time:.1f} s "
-        f"({rtf:.0f}x real time)"
+        f"({scenario.duration / result.wall_time:.0f}x real time)"
     )
+    print(summary_text(result.summary.get("plant", {})))
+    print(f"wrote {out}")
+    return 0
+
+
+def summary_text(plant: dict) -> str:
+    """The run summary's figures, a line each."""
+    lines = []
     if plant.get("speed_rms_error_kmh") is not None:
-        print(
+        lines.append(
             f"  speed tracking RMS error {plant['speed_rms_error_kmh']:.2f} km/h over "
             f"{plant['distance_km']:.2f} km"
         )
-    print(
+    lines.append(
         f"  SOC {100 * plant['soc_start']:.1f} % -> {100 * plant['soc_end']:.1f} % "
         f"(range {100 * plant['soc_min']:.1f}-{100 * plant['soc_max']:.1f} %)"
     )
     if plant.get("regeneration_share") is not None:
-        print(
+        lines.append(
             f"  braking energy {plant['braking_energy_kJ']:.0f} kJ, "
             f"{100 * plant['regeneration_share']:.0f} % of it regenerated into the battery"
         )
-    print(f"  fuel {1000 * plant['fuel_kg']:.0f} g, engine on {plant['engine_on_s']:.0f} s")
-    print(f"wrote {out}")
-    return 0
+    lines.append(f"  fuel {1000 * plant['fuel_kg']:.0f} g, engine on {plant['engine_on_s']:.0f} s")
+    return "\n".join(lines)

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
+from cosim.errors import ConfigError
+from cosim.multiproc import Control, exit_quietly_on_sigterm, free_ports, node_argv, serve
 from cosim.node import Node, NodeContext
 from cosim.registry import node_class
-from cosim.run import BusSpec, RunResult, execute
+from cosim.run import DEFAULT_CHANNEL, MULTI_PROCESS, BusSpec, RunResult, execute
 from ecus.common import Calibration
 from plant.build import fmu_path
 from plant.instance import Plant
@@ -21,8 +24,9 @@ NODES = ("driver", "ptc", "bcu", "engine_ecu", "motor1_cu", "motor2_cu", "brake_
 def context(scenario: Scenario) -> NodeContext:
     """The context every node of a scenario's run gets."""
     fmu = fmu_path()
-    with Plant(fmu) as p:  # the nominal plant: what the controllers are calibrated for
-        nominal = {
+    # the vehicle as the scenario builds it (faults aside): what the controllers know
+    with Plant(fmu, scenario.parameters) as p:
+        built = {
             name: p.parameter(name)
             for name, v in p.variables.items()
             if v.causality in ("parameter", "calculatedParameter") and v.type == "Real"
@@ -31,7 +35,7 @@ def context(scenario: Scenario) -> NodeContext:
         dt=scenario.dt,
         seed=scenario.seed,
         scenario=scenario,
-        options={"fmu": fmu, "calibration": Calibration.from_parameters(nominal)},
+        options={"fmu": fmu, "calibration": Calibration.from_parameters(built)},
     )
 
 
@@ -57,17 +61,84 @@ def run(
     trace: bool = False,
     realtime: float | None = None,
     progress: Callable[[int], None] | None = None,
+    control_loss: float = 0.0,
 ) -> RunResult:
-    """Runs a scenario in this process (or, for a multi-process bus, one process per node)."""
+    """Runs a scenario in this process (or, for a multi-process bus, one process per node;
+    ``control_loss`` then drops that share of the lockstep's control frames, for testing)."""
+    bus = bus or BusSpec()
     ctx = context(scenario)
+    spawn = control = None
+    if bus.interface in MULTI_PROCESS:
+        data_port, sync_port, ack_port = free_ports(3)
+        if bus.interface == "udp_multicast":
+            bus = replace(bus, options={**bus.options, "port": data_port})
+        control = Control(sync_port=sync_port, ack_port=ack_port, loss=control_loss)
+        spawn = node_argv(
+            [
+                *scenario_args(scenario),
+                "--bus",
+                bus.interface,
+                "--channel",
+                bus.channel or DEFAULT_CHANNEL[bus.interface],
+                "--port",
+                str(data_port),
+                "--sync-port",
+                str(sync_port),
+                "--ack-port",
+                str(ack_port),
+                "--out",
+                str(out),
+                "--control-loss",
+                repr(control_loss),
+            ]
+        )
     return execute(
         make_nodes(),
         ctx,
         scenario.n_ticks,
-        bus or BusSpec(),
+        bus,
         out,
         trace,
         realtime,
         progress,
         describe(scenario, ctx.options["fmu"]),
+        spawn,
+        control,
+    )
+
+
+def scenario_args(scenario: Scenario) -> list[str]:
+    """Command-line arguments that rebuild this scenario in another process."""
+    if scenario.source is None:
+        raise ConfigError("a multi-process run needs a scenario file")
+    return [
+        str(scenario.source),
+        "--duration",
+        repr(scenario.duration),
+        "--seed",
+        str(scenario.seed),
+        *([] if scenario.noise else ["--no-noise"]),
+    ]
+
+
+def serve_node(
+    name: str, scenario: Scenario, bus: BusSpec, control: Control, index: int, out: Path | None
+) -> None:
+    """The body of a node process: one node of the scenario's run, until the scheduler stops."""
+    from cosim import codec
+    from cosim.node import rx_filters
+
+    exit_quietly_on_sigterm()
+    node = node_class(name)()
+    db = codec.load()
+    data = bus.open(rx_filters(db, node.rx))
+    serve(
+        node,
+        context(scenario),
+        db,
+        data,
+        control,
+        index,
+        loopback=bus.interface == "udp_multicast",
+        out=out,
     )
