@@ -181,6 +181,7 @@ class Database:
         self.codecs = [FrameCodec(m) for m in self.cantools.messages]
         self.by_name = {c.name: c for c in self.codecs}
         self.by_id = {(c.frame_id, c.is_extended): c for c in self.codecs}
+        self.by_standard_id = {c.frame_id: c for c in self.codecs if not c.is_extended}
         self.signal_message = {s: c.name for c in self.codecs for s in c.signal_names}
 
     def codec(self, name: str) -> FrameCodec:

@@ -60,15 +60,18 @@ def run_in_process(
     realtime: float | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> None:
-    """Runs ticks 0 .. n_ticks-1 of runtimes that share one in-process bus channel."""
+    """Runs ticks 0 .. n_ticks-1 of runtimes that share one in-process bus channel, then a
+    last receive phase, so that the frames of the last tick reach every node (the logger)."""
     pacer = Pacer(runtimes[0].dt, realtime)
-    for k in range(n_ticks):
+    for k in range(n_ticks + 1):
         pacer.wait(k)
         for rt in runtimes:
             frames = drain(rt.bus)
             rt.inputs.tick = k
             if frames:
                 rt.deliver(k, canonical(frames))
+        if k == n_ticks:
+            break
         for rt in runtimes:
             rt.transmit(k)
         if progress is not None and k % 1000 == 0:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -173,20 +173,28 @@ class NodeRuntime:
 
     # -- receive phase --------------------------------------------------------------------
 
-    def deliver(self, tick: int, frames: Iterable[can.Message]) -> None:
+    def deliver(self, tick: int, frames: Sequence[can.Message]) -> None:
         """Takes in the frames of the previous tick (already in canonical order)."""
         inputs = self.inputs
         inputs.tick = tick
-        by_id, rx, hooks, decode = self.db.by_id, self._rx, self.hooks, self.node.decode_frames
+        standard, rx, hooks, decode = (
+            self.db.by_standard_id,
+            self._rx,
+            self.hooks,
+            self.node.decode_frames,
+        )
         values, last_tick, last_frame = inputs.values, inputs.last_tick, inputs.frames
         on_frame = self.node.on_frame if self._wants_frames else None
+        self.rx_count += len(frames)
         for frame in frames:
             if hooks:
                 frame = self._through_rx(frame)
                 if frame is None:
                     continue
-            self.rx_count += 1
-            codec = by_id.get((frame.arbitration_id, frame.is_extended_id))
+            if frame.is_extended_id:
+                codec = self.db.by_id.get((frame.arbitration_id, True))
+            else:
+                codec = standard.get(frame.arbitration_id)
             if codec is None or frame.is_remote_frame or frame.is_error_frame:
                 self._odd(tick, frame, codec)
                 continue
@@ -246,7 +254,7 @@ class NodeRuntime:
             hook.on_tick(tick, t)
         out = self.node.step(t, self.inputs)
         sent = 0
-        alive = self._alive
+        alive, send, hooks = self._alive, self.bus.send, self.hooks
         for codec, period in self._tx:
             if tick % period:
                 continue
@@ -264,11 +272,17 @@ class NodeRuntime:
                 data=codec.encode(values),
                 check=False,
             )
-            sent += self._send(frame, run_hooks=True)
+            if hooks:
+                sent += self._send(frame, run_hooks=True)
+            else:
+                send(frame)
+                sent += 1
+        self.tx_count += sent
         if self._outbox:
             outbox, self._outbox = self._outbox, []
-            for frame in outbox:
-                sent += self._send(frame, run_hooks=False)
+            extra = sum(self._send(frame, run_hooks=False) for frame in outbox)
+            self.tx_count += extra
+            sent += extra
         self.sent_last_tick = sent
         return sent
 
@@ -280,7 +294,6 @@ class NodeRuntime:
                     self.counts["tx_dropped"] += 1
                     return 0
         self.bus.send(frame)
-        self.tx_count += 1
         return 1
 
     def finish(self) -> dict:

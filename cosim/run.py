@@ -89,96 +89,83 @@ class RunResult:
         return self.signals[:, self.names.index(name)]
 
 
+@dataclass
+class RunOptions:
+    """How to run: the run folder, traces, pacing, progress, passive observers in this
+    process (a live dump), and for multi-process runs how to start a node's process."""
+
+    out: Path | None = None
+    trace: bool = False
+    realtime: float | None = None
+    progress: Callable[[int], None] | None = None
+    describe: dict[str, Any] = field(default_factory=dict)
+    observers: Sequence[Node] = ()
+    spawn: Callable[[str, int], list[str]] | None = None
+    control: Control | None = None
+
+
 def execute(
     nodes: Sequence[Node],
     ctx: NodeContext,
     n_ticks: int,
     bus: BusSpec,
-    out: Path | None = None,
-    trace: bool = False,
-    realtime: float | None = None,
-    progress: Callable[[int], None] | None = None,
-    describe: dict[str, Any] | None = None,
-    spawn: Callable[[str, int], list[str]] | None = None,
-    control: Control | None = None,
+    options: RunOptions | None = None,
 ) -> RunResult:
     """Runs ``nodes`` for ticks 0 .. n_ticks-1 and writes the run folder: all in this
-    process on an in-process bus, or one process per node (started by ``spawn(name,
-    index)``, with the logger here) on a multi-process one."""
+    process on an in-process bus, or one process per node (started by ``options.spawn(name,
+    index)``, with the logger and the observers here) on a multi-process one."""
+    o = options or RunOptions()
     db = codec_mod.load()
-    recorder = Recorder(db, n_ticks, trace_dir=out if trace else None)
-    if bus.interface in MULTI_PROCESS:
-        if spawn is None or out is None:
-            raise ConfigError(f"a run on {bus.interface} needs a run folder and node processes")
-        names = [n.name for n in nodes]
-        return _execute_processes(
-            names,
-            recorder,
-            ctx,
-            n_ticks,
-            bus,
-            out,
-            realtime,
-            progress,
-            describe or {},
-            spawn,
-            control or Control(),
-        )
-    runtimes, buses = [], []
+    recorder = Recorder(db, n_ticks, trace_dir=o.out if o.trace else None)
+    local = [recorder, *o.observers]
+    buses: list[can.BusABC] = []
+    scheduler = None
     started = time.perf_counter()
     try:
-        for node in [*nodes, recorder]:
-            buses.append(bus.open(rx_filters(db, node.rx)))
-            runtimes.append(NodeRuntime(node, db, buses[-1], ctx.dt))
+        if bus.interface in MULTI_PROCESS:
+            if o.spawn is None or o.out is None:
+                raise ConfigError(f"a run on {bus.interface} needs a run folder and node processes")
+            buses.append(bus.open())
+            scheduler = Scheduler(
+                [n.name for n in nodes], o.spawn, db, buses[0], o.control or Control(), ctx.dt
+            )
+            runtimes = [NodeRuntime(n, db, buses[0], ctx.dt) for n in local]
+            scheduler.start()
+        else:
+            for node in [*nodes, *local]:
+                buses.append(bus.open(rx_filters(db, node.rx)))
+            runtimes = [
+                NodeRuntime(n, db, b, ctx.dt) for n, b in zip([*nodes, *local], buses, strict=True)
+            ]
         for rt in runtimes:
             rt.start(ctx)
-        run_in_process(runtimes, n_ticks, realtime, progress)
-        summary = {rt.node.name: rt.finish() for rt in runtimes}
+        if scheduler is not None:
+            scheduler.run(runtimes, n_ticks, o.realtime, o.progress)
+            summary = scheduler.summaries(o.out)
+        else:
+            run_in_process(runtimes, n_ticks, o.realtime, o.progress)
+            summary = {}
+        summary.update({rt.node.name: rt.finish() for rt in runtimes})
     except BaseException as exc:
         recorder.close(keep=False)
-        if out is not None:
+        if o.out is not None:
             write_manifest(
-                out, describe or {}, {}, complete=False, error=repr(exc), backend=bus.interface
+                o.out,
+                o.describe,
+                {},
+                complete=False,
+                error=str(exc) or repr(exc),
+                backend=bus.interface,
             )
         raise
     finally:
+        if scheduler is not None:
+            scheduler.close()
         for b in buses:
             b.shutdown()
-    wall = time.perf_counter() - started
-    return finish(recorder, summary, wall, out, describe or {}, bus.interface)
-
-
-def _execute_processes(
-    names: list[str],
-    recorder: Recorder,
-    ctx: NodeContext,
-    n_ticks: int,
-    bus: BusSpec,
-    out: Path,
-    realtime: float | None,
-    progress: Callable[[int], None] | None,
-    describe: dict[str, Any],
-    spawn: Callable[[str, int], list[str]],
-    control: Control,
-) -> RunResult:
-    db = codec_mod.load()
-    data = bus.open()
-    scheduler = Scheduler(names, spawn, db, data, control, ctx.dt)
-    logger = NodeRuntime(recorder, db, data, ctx.dt)
-    started = time.perf_counter()
-    try:
-        scheduler.start()
-        logger.start(ctx)
-        scheduler.run([logger], n_ticks, realtime, progress)
-        summary = {**scheduler.summaries(out), recorder.name: logger.finish()}
-    except BaseException as exc:
-        recorder.close(keep=False)
-        write_manifest(out, describe, {}, complete=False, error=str(exc), backend=bus.interface)
-        raise
-    finally:
-        scheduler.close()
-        data.shutdown()
-    return finish(recorder, summary, time.perf_counter() - started, out, describe, bus.interface)
+    return finish(
+        recorder, summary, time.perf_counter() - started, o.out, o.describe, bus.interface
+    )
 
 
 def finish(

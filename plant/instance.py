@@ -212,6 +212,13 @@ class Plant:
         """View of the output values of one type, in the order of `output_names`."""
         return self._outputs[vtype][1].array
 
+    def input_slot(self, name: str) -> tuple[np.ndarray, int]:
+        """The buffer an input is written from at each step, and its position in it."""
+        if name not in self._index:
+            self._variable(name, ["input"])
+        vtype, i = self._index[name]
+        return self._inputs[vtype][1].array, i
+
     def reader(self, name: str) -> tuple[np.ndarray, int]:
         """The buffer an output of any type lives in after each step, and its position."""
         if name not in self._out_index:

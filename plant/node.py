@@ -102,15 +102,14 @@ class PlantNode(Node):
         )
         self.noise = bool(getattr(scenario, "noise", False))
         self.rng = ctx.rng("plant")
+        self._real, self._bool = self.plant.outputs(), self.plant.outputs("Boolean")
         self._frames = [
-            (
-                msg,
-                [
-                    (sig, *self.plant.reader(out), off, sig not in EXACT)
-                    for sig, (out, off) in sigs.items()
-                ],
-            )
+            (msg, [self._source(sig, out, off) for sig, (out, off) in sigs.items()])
             for msg, sigs in SENSORS.items()
+        ]
+        self._commands = [
+            (*self.plant.input_slot(name), sig, default)
+            for name, (sig, default) in COMMANDS.items()
         ]
         self._n_noisy = sum(s[-1] for _, sigs in self._frames for s in sigs)
         self.grade = getattr(scenario, "grade", 0.0)
@@ -118,30 +117,33 @@ class PlantNode(Node):
         self.plant.set(road_grade=self.grade)
 
     def step(self, t: float, rx: Inputs):
-        out = self._sensors()
+        out = self._sensors(self._real.tolist(), self._bool.tolist())
         values = rx.values
-        self.plant.set(
-            **{name: values.get(sig, default) for name, (sig, default) in COMMANDS.items()}
-        )
+        for array, index, sig, default in self._commands:
+            array[index] = values.get(sig, default)
         self.plant.step()
-        self.metrics.update(t + self.plant.step_size)
+        self.metrics.update(t + self.plant.step_size, self._real.tolist())
         return out
 
-    def _sensors(self) -> dict[str, dict[str, float]]:
+    def _sensors(self, real: list[float], boolean: list[int]) -> dict[str, dict[str, float]]:
         noise = None
         if self.noise:
             noise = (self.rng.standard_normal(self._n_noisy) * math.sqrt(NOISE_VARIANCE)).tolist()
         out, i = {}, 0
         for msg, signals in self._frames:
             frame = {}
-            for sig, buffer, index, offset, noisy in signals:
-                x = float(buffer[index]) + offset
+            for sig, is_real, index, offset, noisy in signals:
+                x = (real[index] if is_real else boolean[index]) + offset
                 if noise is not None and noisy:
                     x += abs(x) * noise[i]
                     i += 1
                 frame[sig] = x
             out[msg] = frame
         return out
+
+    def _source(self, sig: str, output: str, offset: float) -> tuple:
+        array, index = self.plant.reader(output)
+        return sig, array is self._real, index, offset, sig not in EXACT
 
     def finish(self) -> dict:
         summary = self.metrics.summary()
@@ -183,8 +185,8 @@ class Metrics:
         self.e_braking = self.e_regen = self.fuel = self.engine_time = 0.0
         self.limit_excess = 0.0
 
-    def update(self, t: float) -> None:
-        y, i = self.p.outputs(), self.i
+    def update(self, t: float, y: list[float]) -> None:
+        i = self.i
         if self.cycle is not None:
             err = y[i["vehicle_speed"]] - self.cycle.speed(t)
             self.sq_err += err * err

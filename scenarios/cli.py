@@ -70,6 +70,18 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
         help="pace ticks by the wall clock, FACTOR times real time (default: as fast as possible)",
     )
     p.add_argument("--trace", action="store_true", help="also write trace.blf and trace.asc")
+    p.add_argument(
+        "--dump",
+        action="store_true",
+        help="print every frame candump-style, decoded, as the run goes",
+    )
+    p.add_argument(
+        "--port",
+        type=int,
+        default=43113,
+        help="udp_multicast port of the data bus; control uses the next two "
+        "(default: 43113, where `rbs dump` and python-can's tools look)",
+    )
     p.add_argument("--control-loss", type=float, default=0.0, help=argparse.SUPPRESS)
     p.set_defaults(func=_run)
 
@@ -114,8 +126,10 @@ def _node(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from cosim.codec import load
+    from cosim.dump import Dump
     from cosim.errors import ConfigError
-    from cosim.run import BusSpec
+    from cosim.run import DEFAULT_CHANNEL, BusSpec
     from scenarios.run import run
 
     scenario = _scenario(args)
@@ -127,7 +141,7 @@ def _run(args: argparse.Namespace) -> int:
         total=scenario.n_ticks,
         unit="tick",
         unit_scale=True,
-        disable=not sys.stderr.isatty(),
+        disable=args.dump or not sys.stderr.isatty(),
         desc=scenario.name,
     )
     last = [0]
@@ -136,15 +150,19 @@ def _run(args: argparse.Namespace) -> int:
         bar.update(k - last[0])
         last[0] = k
 
+    bus = BusSpec(args.bus, args.channel)
+    observers = [Dump(load(), args.channel or DEFAULT_CHANNEL[args.bus])] if args.dump else []
     try:
         result = run(
             scenario,
             out,
-            BusSpec(args.bus, args.channel),
+            bus,
             trace=args.trace,
             realtime=args.realtime,
             progress=progress,
             control_loss=args.control_loss,
+            port=args.port,
+            observers=observers,
         )
     finally:
         bar.close()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -10,7 +10,7 @@ from cosim.errors import ConfigError
 from cosim.multiproc import Control, exit_quietly_on_sigterm, free_ports, node_argv, serve
 from cosim.node import Node, NodeContext
 from cosim.registry import node_class
-from cosim.run import DEFAULT_CHANNEL, MULTI_PROCESS, BusSpec, RunResult, execute
+from cosim.run import DEFAULT_CHANNEL, MULTI_PROCESS, BusSpec, RunOptions, RunResult, execute
 from ecus.common import Calibration
 from plant.build import fmu_path
 from plant.instance import Plant
@@ -62,18 +62,23 @@ def run(
     realtime: float | None = None,
     progress: Callable[[int], None] | None = None,
     control_loss: float = 0.0,
+    port: int | None = None,
+    observers: Sequence[Node] = (),
 ) -> RunResult:
-    """Runs a scenario in this process (or, for a multi-process bus, one process per node;
-    ``control_loss`` then drops that share of the lockstep's control frames, for testing)."""
+    """Runs a scenario in this process, or for a multi-process bus one process per node: on
+    ``port`` (and the two above it for control) if given, else on free ports.
+    ``control_loss`` drops that share of the lockstep's control frames, for testing."""
     bus = bus or BusSpec()
     ctx = context(scenario)
-    spawn = control = None
+    options = RunOptions(
+        out, trace, realtime, progress, describe(scenario, ctx.options["fmu"]), observers
+    )
     if bus.interface in MULTI_PROCESS:
-        data_port, sync_port, ack_port = free_ports(3)
+        data_port, sync_port, ack_port = (port, port + 1, port + 2) if port else free_ports(3)
         if bus.interface == "udp_multicast":
             bus = replace(bus, options={**bus.options, "port": data_port})
-        control = Control(sync_port=sync_port, ack_port=ack_port, loss=control_loss)
-        spawn = node_argv(
+        options.control = Control(sync_port=sync_port, ack_port=ack_port, loss=control_loss)
+        options.spawn = node_argv(
             [
                 *scenario_args(scenario),
                 "--bus",
@@ -92,19 +97,7 @@ def run(
                 repr(control_loss),
             ]
         )
-    return execute(
-        make_nodes(),
-        ctx,
-        scenario.n_ticks,
-        bus,
-        out,
-        trace,
-        realtime,
-        progress,
-        describe(scenario, ctx.options["fmu"]),
-        spawn,
-        control,
-    )
+    return execute(make_nodes(), ctx, scenario.n_ticks, bus, options)
 
 
 def scenario_args(scenario: Scenario) -> list[str]:

@@ -1,0 +1,92 @@
+"""Real-time factor of the closed loop (simulated seconds per wall second) on each backend,
+with and without trace files, measured in one run; then where the in-process time goes.
+
+Usage: python benchmarks/closed_loop.py [--seconds 1400] [--multi-seconds 120]
+
+The multi-process backend is timed over a shorter stretch (its start-up of eight processes
+is excluded by timing two lengths and taking the difference).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import tempfile
+import time
+from pathlib import Path
+
+from cosim.run import BusSpec
+from scenarios.run import run
+from scenarios.scenario import load_scenario
+
+#: Where a function's own time is billed, by the file it lives in.
+CATEGORIES = {
+    "FMU": ("fmpy", "plant/instance.py"),
+    "codec": ("<string>", "cosim/codec.py"),
+    "bus": ("cosim/localbus.py", "cosim/lockstep.py", "can/message.py", "can/bus.py"),
+    "ECU and plant-node logic": ("ecus/", "plant/node.py", "scenarios/cycles.py"),
+    "logging (recorder, traces)": ("cosim/recorder.py", "can/io/"),
+    "node runtime": ("cosim/node.py",),
+}
+
+
+def timed(scenario, bus: BusSpec, trace: bool) -> float:
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        run(scenario, Path(out), bus, trace=trace)
+        return time.perf_counter() - start
+
+
+def shares(scenario) -> dict[str, float]:
+    profile = cProfile.Profile()
+    with tempfile.TemporaryDirectory() as out:
+        profile.runcall(run, scenario, Path(out), BusSpec("rbs_local"))
+    stats = pstats.Stats(profile).stats  # type: ignore[attr-defined]
+    total = sum(v[2] for v in stats.values())
+    billed = dict.fromkeys(CATEGORIES, 0.0)
+    for (filename, _, _), (_, _, tottime, _, _) in stats.items():
+        for name, markers in CATEGORIES.items():
+            if any(m in filename for m in markers):
+                billed[name] += tottime
+                break
+    billed["other"] = total - sum(billed.values())
+    return {k: v / total for k, v in billed.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--seconds", type=float, default=1400.0, help="in-process run length")
+    parser.add_argument(
+        "--multi-seconds", type=float, default=120.0, help="multi-process run length"
+    )
+    args = parser.parse_args()
+    base = load_scenario("profile1")
+    full = base.replace(duration=args.seconds)
+    print(f"Profile 1, {args.seconds:g} s simulated, 10 ms ticks, sensor noise on")
+    rows = []
+    for interface in ("rbs_local", "virtual"):
+        for trace in (False, True):
+            seconds = args.seconds if interface == "rbs_local" else min(args.seconds, 120.0)
+            wall = timed(base.replace(duration=seconds), BusSpec(interface), trace)
+            rows.append((interface, trace, seconds / wall))
+    short, long_ = args.multi_seconds / 4, args.multi_seconds
+    for trace in (False, True):
+        t_short = timed(base.replace(duration=short), BusSpec("udp_multicast"), trace)
+        t_long = timed(base.replace(duration=long_), BusSpec("udp_multicast"), trace)
+        rows.append(("udp_multicast", trace, (long_ - short) / (t_long - t_short)))
+    reference = rows[0][2]
+    for interface, trace, rtf in rows:
+        print(
+            f"  {interface:<14} {'with traces' if trace else 'no traces':<12} {rtf:7.1f}x real "
+            f"time   ({rtf / reference:.2f} of rbs_local without traces)"
+        )
+    print("Share of in-process time (rbs_local, no traces; cProfile, 200 s):")
+    for name, share in shares(full.replace(duration=min(200.0, args.seconds))).items():
+        print(f"  {name:<28} {100 * share:5.1f} %")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,111 @@
+"""``rbs dump``: the bus live, candump-style, each frame decoded by the DBC.
+
+    (12.340000) vcan0  048   [8]  36 06 C3 02 22 12 00 6F  Wheel_Sensors Wheel_Output_Speed=...
+
+Works on every backend a second process can join (udp_multicast, socketcan); in-process runs
+print the same lines with ``rbs run --dump``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Mapping
+
+import can
+
+from cosim.codec import Database, load
+from cosim.node import Node
+from cosim.recorder import CONTROL
+
+
+def line(frame: can.Message, db: Database, channel: str, decode: bool = True) -> str:
+    """One candump-style line (``-ta`` timestamps), with the decoded signals appended."""
+    ident = f"{frame.arbitration_id:08X}" if frame.is_extended_id else f"{frame.arbitration_id:03X}"
+    data = " ".join(f"{b:02X}" for b in frame.data)
+    text = f"({frame.timestamp:.6f}) {channel}  {ident}   [{frame.dlc}]  {data:<23}"
+    codec = db.by_id.get((frame.arbitration_id, frame.is_extended_id))
+    if decode and codec is not None:
+        try:
+            values = codec.decode(frame.data)
+        except ValueError as exc:
+            return f"{text}  {codec.name} (malformed: {exc})"
+        units = {s.name: s.unit for s in codec.message.signals}
+        shown = ", ".join(
+            f"{k}={_fmt(v)}{' ' + units[k] if units.get(k) else ''}" for k, v in values.items()
+        )
+        return f"{text}  {codec.name} {shown}"
+    return text
+
+
+def _fmt(v: float) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+class Dump(Node):
+    """A passive node that prints every frame it hears (for in-process runs)."""
+
+    name = "dump"
+    decode_frames = False
+
+    def __init__(self, db: Database, channel: str, out=sys.stdout):
+        self.db, self.channel, self.out = db, channel, out
+        self.rx = tuple(c.name for c in db.codecs if c.name not in CONTROL)
+
+    def on_frame(self, tick: int, frame: can.Message, values: Mapping[str, float] | None) -> None:
+        print(line(frame, self.db, self.channel), file=self.out)
+
+
+def add_dump_command(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "dump",
+        help="print the live bus candump-style, decoded by the DBC",
+        description="Join a running bus and print each frame as candump does (absolute "
+        "timestamps), followed by its message and signals decoded by dbc/rbs.dbc. For a run "
+        "on one process use `rbs run --dump` instead.",
+    )
+    p.add_argument(
+        "--bus",
+        choices=("udp_multicast", "socketcan"),
+        default="udp_multicast",
+        help="the interface of the running bus (default: udp_multicast)",
+    )
+    p.add_argument("--channel", help="channel (default: 239.74.163.2 or vcan0)")
+    p.add_argument("--port", type=int, default=43113, help="udp_multicast port (default: 43113)")
+    p.add_argument("--count", type=int, help="stop after this many frames")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop after S seconds without a frame (default: run until Ctrl-C)",
+    )
+    p.add_argument("--raw", action="store_true", help="do not decode")
+    p.set_defaults(func=_dump)
+
+
+def _dump(args: argparse.Namespace) -> int:
+    from cosim.run import DEFAULT_CHANNEL, BusSpec
+
+    channel = args.channel or DEFAULT_CHANNEL[args.bus]
+    options = {"port": args.port} if args.bus == "udp_multicast" else {}
+    db = load()
+    bus = BusSpec(args.bus, channel, options).open()
+    seen = 0
+    try:
+        last = time.monotonic()
+        while args.count is None or seen < args.count:
+            frame = bus.recv(timeout=0.5)
+            if frame is None:
+                if args.timeout is not None and time.monotonic() - last > args.timeout:
+                    break
+                continue
+            last = time.monotonic()
+            print(line(frame, db, channel, decode=not args.raw), flush=True)
+            seen += 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        bus.shutdown()
+    return 0

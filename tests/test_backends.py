@@ -1,0 +1,127 @@
+"""The same scenario and seed give bit-identical signals on every backend; a node process
+that dies is named and ends the run."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from cosim.run import BusSpec
+from scenarios.run import run
+from scenarios.scenario import load_scenario
+
+SCENARIO = load_scenario("profile2").replace(duration=60.0)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rbs_local")
+    run(SCENARIO, out, BusSpec("rbs_local"), trace=True)
+    return out
+
+
+def same_signals(a: Path, b: Path) -> bool:
+    return pq.read_table(a / "signals.parquet").equals(pq.read_table(b / "signals.parquet"))
+
+
+def test_python_can_virtual_bus_gives_the_same_bits(reference, tmp_path):
+    run(SCENARIO, tmp_path, BusSpec("virtual"))
+    assert same_signals(reference, tmp_path)
+
+
+def test_one_process_per_node_on_udp_multicast_gives_the_same_bits(reference, tmp_path):
+    run(SCENARIO, tmp_path, BusSpec("udp_multicast"), trace=True)
+    assert same_signals(reference, tmp_path)
+    assert frames(tmp_path) == frames(reference)  # the whole bus, frame for frame
+
+
+def frames(run_folder: Path) -> list[tuple]:
+    import can
+
+    return [
+        (m.timestamp, m.arbitration_id, bytes(m.data))
+        for m in can.BLFReader(run_folder / "trace.blf")
+    ]
+
+
+def test_lost_sync_and_ack_frames_are_retransmitted(tmp_path):
+    short = SCENARIO.replace(duration=3.0)
+    run(short, tmp_path / "clean", BusSpec("rbs_local"))
+    run(short, tmp_path / "lossy", BusSpec("udp_multicast"), control_loss=0.02)
+    assert same_signals(tmp_path / "clean", tmp_path / "lossy")
+
+
+def _vcan0() -> bool:
+    return os.path.exists("/sys/class/net/vcan0")
+
+
+@pytest.mark.skipif(not _vcan0(), reason="no vcan0 here (the kernel has no SocketCAN); see README")
+def test_socketcan_gives_the_same_bits(reference, tmp_path):
+    run(SCENARIO, tmp_path, BusSpec("socketcan", "vcan0"))
+    assert same_signals(reference, tmp_path)
+
+
+def test_traces_are_readable_by_python_can(reference):
+    import can
+
+    blf = list(can.BLFReader(reference / "trace.blf"))
+    asc = list(can.ASCReader(reference / "trace.asc"))
+    assert len(blf) == len(asc) > 100_000
+    assert blf[0].timestamp == 0.0 and blf[-1].timestamp == pytest.approx(60.0)  # the last tick
+    manifest = json.loads((reference / "manifest.json").read_text())
+    assert {"trace.blf", "trace.asc", "signals.parquet"} == set(manifest["files"])
+
+
+def test_a_killed_node_is_named_within_5_s_and_the_run_marked_incomplete(tmp_path):
+    cmd = [
+        sys.executable,
+        "-m",
+        "cosim.cli",
+        "run",
+        "profile1",
+        "--duration",
+        "600",
+        "--bus",
+        "udp_multicast",
+        "--out",
+        str(tmp_path),
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        victim = _wait_for_node(proc.pid, "bcu")
+        time.sleep(1.0)  # let it run a little
+        os.kill(victim, signal.SIGKILL)
+        killed = time.monotonic()
+        _, err = proc.communicate(timeout=30)
+        took = time.monotonic() - killed
+    finally:
+        proc.kill()
+    assert proc.returncode != 0
+    assert "node 'bcu' died" in err
+    assert took < 5.0
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["complete"] is False and "bcu" in manifest["error"]
+    assert not (tmp_path / "signals.parquet").exists()
+
+
+def _wait_for_node(parent: int, name: str) -> int:
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        for pid in os.listdir("/proc"):
+            if not pid.isdigit():
+                continue
+            try:
+                cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                stat = Path(f"/proc/{pid}/stat").read_text().split()
+            except OSError:
+                continue
+            if b"node" in cmdline and name.encode() in cmdline and int(stat[3]) == parent:
+                return int(pid)
+        time.sleep(0.2)
+    raise AssertionError(f"node process {name} never started")

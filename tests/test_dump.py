@@ -1,0 +1,78 @@
+"""Inspection: `rbs dump` on a live multi-process bus, `rbs run --dump` in process."""
+
+import subprocess
+import sys
+
+from cosim.multiproc import free_ports
+
+
+def test_rbs_dump_prints_decoded_live_frames(tmp_path):
+    port = free_ports(1)[0]
+    run = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "cosim.cli",
+            "run",
+            "profile1",
+            "--duration",
+            "30",
+            "--bus",
+            "udp_multicast",
+            "--port",
+            str(port),
+            "--out",
+            str(tmp_path),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        dump = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "cosim.cli",
+                "dump",
+                "--port",
+                str(port),
+                "--count",
+                "200",
+                "--timeout",
+                "60",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        run.kill()
+        run.wait()
+    lines = dump.stdout.splitlines()
+    assert dump.returncode == 0 and len(lines) == 200
+    assert any("Wheel_Sensors Wheel_Output_Speed=" in line and "m/s" in line for line in lines)
+    assert all(line.startswith("(") and "[8]" in line for line in lines)
+
+
+def test_rbs_run_dump_in_process(tmp_path):
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "cosim.cli",
+            "run",
+            "profile1",
+            "--duration",
+            "0.02",
+            "--dump",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0
+    frames = [line for line in out.stdout.splitlines() if line.startswith("(")]
+    assert len(frames) >= 2 * 19  # two ticks of the bus
+    assert "(0.010000) rbs  048   [8]" in out.stdout
