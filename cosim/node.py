@@ -116,6 +116,56 @@ class Hook:
         return frame
 
 
+class Frame(can.Message):
+    """A ``can.Message`` made without the keyword-argument constructor: the runtime makes two
+    thousand a second of simulated time, and this is half the cost. Everything else is
+    python-can's."""
+
+    __slots__ = ()
+
+    @classmethod
+    def make(cls, t: float, arbitration_id: int, is_extended: bool, data: bytes) -> can.Message:
+        f = _new(cls)
+        f.timestamp, f.arbitration_id, f.is_extended_id = t, arbitration_id, is_extended
+        f.is_remote_frame = f.is_error_frame = f.is_fd = f.bitrate_switch = False
+        f.error_state_indicator, f.is_rx, f.channel = False, True, None
+        f.data = bytearray(data)
+        f.dlc = len(f.data)
+        return f
+
+
+_new = object.__new__
+_KNOWN_SLOTS = {
+    "__weakref__",
+    "arbitration_id",
+    "bitrate_switch",
+    "channel",
+    "data",
+    "dlc",
+    "error_state_indicator",
+    "is_error_frame",
+    "is_extended_id",
+    "is_fd",
+    "is_remote_frame",
+    "is_rx",
+    "timestamp",
+}
+
+
+def _make_frame(t: float, arbitration_id: int, is_extended: bool, data: bytes) -> can.Message:
+    return can.Message(
+        timestamp=t,
+        arbitration_id=arbitration_id,
+        is_extended_id=is_extended,
+        data=data,
+        check=False,
+    )
+
+
+#: The fast path only while can.Message has exactly the attributes Frame.make sets.
+make_frame = Frame.make if set(can.Message.__slots__) == _KNOWN_SLOTS else _make_frame
+
+
 def rx_filters(db: Database, names: Iterable[str]) -> list[dict]:
     """python-can filters that pass exactly the given messages."""
     out = []
@@ -265,13 +315,7 @@ class NodeRuntime:
             if counter:
                 values[counter] = alive[counter]
                 alive[counter] = (alive[counter] + 1) & 0xFF
-            frame = can.Message(
-                timestamp=t,
-                arbitration_id=codec.frame_id,
-                is_extended_id=codec.is_extended,
-                data=codec.encode(values),
-                check=False,
-            )
+            frame = make_frame(t, codec.frame_id, codec.is_extended, codec.encode(values))
             if hooks:
                 sent += self._send(frame, run_hooks=True)
             else:
