@@ -111,6 +111,8 @@ class Plant:
         self._index = {
             n: (t, i) for t, (names, _) in self._inputs.items() for i, n in enumerate(names)
         }
+        self._writes = self._calls(self._inputs, "Set")
+        self._reads = self._calls(self._outputs, "Get")
         self._out_index = {
             n: (t, i) for t, (names, _) in self._outputs.items() for i, n in enumerate(names)
         }
@@ -236,33 +238,30 @@ class Plant:
 
     def step(self) -> None:
         """Writes all inputs, advances one communication step, reads all outputs."""
-        fmu = self._fmu
-        c = fmu.component
+        c = self._fmu.component
         try:
-            for vtype, setter in (
-                ("Real", fmu.fmi2SetReal),
-                ("Integer", fmu.fmi2SetInteger),
-                ("Boolean", fmu.fmi2SetBoolean),
-            ):
-                b = self._inputs[vtype][1]
-                if b.n:
-                    setter(c, b.refs, b.n, b.values)
-            fmu.fmi2DoStep(c, self.time, self.step_size, 1)
+            for call, refs, n, values in self._writes:
+                call(c, refs, n, values)
+            self._fmu.fmi2DoStep(
+                c, self.start_time + self.steps * self.step_size, self.step_size, 1
+            )
             self.steps += 1
-            self._read(self._outputs)
+            for call, refs, n, values in self._reads:
+                call(c, refs, n, values)
         except FMICallException as exc:
             raise self._error(exc) from None
 
+    def _calls(self, groups: dict[str, tuple[list[str], _Buffers]], verb: str) -> list[tuple]:
+        """The FMI calls that move every value of ``groups``, one per non-empty type."""
+        return [
+            (getattr(self._fmu, f"fmi2{verb}{t}"), b.refs, b.n, b.values)
+            for t, (_, b) in groups.items()
+            if b.n
+        ]
+
     def _read(self, groups: dict[str, tuple[list[str], _Buffers]]) -> None:
-        fmu, c = self._fmu, self._fmu.component
-        for vtype, getter in (
-            ("Real", fmu.fmi2GetReal),
-            ("Integer", fmu.fmi2GetInteger),
-            ("Boolean", fmu.fmi2GetBoolean),
-        ):
-            b = groups[vtype][1]
-            if b.n:
-                getter(c, b.refs, b.n, b.values)
+        for call, refs, n, values in self._calls(groups, "Get"):
+            call(self._fmu.component, refs, n, values)
 
     def parameter(self, name: str) -> float:
         """Value of a parameter or calculated parameter as the FMU holds it."""

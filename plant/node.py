@@ -103,21 +103,17 @@ class PlantNode(Node):
         self.noise = bool(getattr(scenario, "noise", False))
         self.rng = ctx.rng("plant")
         self._real, self._bool = self.plant.outputs(), self.plant.outputs("Boolean")
-        self._frames = [
-            (msg, [self._source(sig, out, off) for sig, (out, off) in sigs.items()])
-            for msg, sigs in SENSORS.items()
-        ]
+        self._layout()
         self._commands = [
             (*self.plant.input_slot(name), sig, default)
             for name, (sig, default) in COMMANDS.items()
         ]
-        self._n_noisy = sum(s[-1] for _, sigs in self._frames for s in sigs)
         self.grade = getattr(scenario, "grade", 0.0)
         self.metrics = Metrics(self.plant, getattr(scenario, "cycle", None), ctx.dt)
         self.plant.set(road_grade=self.grade)
 
     def step(self, t: float, rx: Inputs):
-        out = self._sensors(self._real.tolist(), self._bool.tolist())
+        out = self._sensors()
         values = rx.values
         for array, index, sig, default in self._commands:
             array[index] = values.get(sig, default)
@@ -125,25 +121,36 @@ class PlantNode(Node):
         self.metrics.update(t + self.plant.step_size, self._real.tolist())
         return out
 
-    def _sensors(self, real: list[float], boolean: list[int]) -> dict[str, dict[str, float]]:
+    def _sensors(self) -> dict[str, dict[str, float]]:
+        """Every sensor frame's values, offset, and noisy where the run asks for it."""
+        y = self._real.tolist() + self._bool.tolist()
         noise = None
         if self.noise:
             noise = (self.rng.standard_normal(self._n_noisy) * math.sqrt(NOISE_VARIANCE)).tolist()
         out, i = {}, 0
         for msg, signals in self._frames:
             frame = {}
-            for sig, is_real, index, offset, noisy in signals:
-                x = (real[index] if is_real else boolean[index]) + offset
-                if noise is not None and noisy:
+            for sig, index, offset, noisy in signals:
+                x = y[index] + offset
+                if noisy and noise is not None:
                     x += abs(x) * noise[i]
                     i += 1
                 frame[sig] = x
             out[msg] = frame
         return out
 
-    def _source(self, sig: str, output: str, offset: float) -> tuple:
-        array, index = self.plant.reader(output)
-        return sig, array is self._real, index, offset, sig not in EXACT
+    def _layout(self) -> None:
+        """Where each sensor signal comes from in the FMU's outputs (the Real ones, then the
+        Boolean ones), its offset, and whether it is noisy."""
+        self._frames = []
+        for msg, sigs in SENSORS.items():
+            signals = []
+            for sig, (output, offset) in sigs.items():
+                array, index = self.plant.reader(output)
+                index += 0 if array is self._real else len(self._real)
+                signals.append((sig, index, offset, sig not in EXACT))
+            self._frames.append((msg, signals))
+        self._n_noisy = sum(s[-1] for _, signals in self._frames for s in signals)
 
     def finish(self) -> dict:
         summary = self.metrics.summary()
