@@ -5,12 +5,12 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+from support import rbs_cmd
 
 from cosim.run import BusSpec
 from scenarios.run import run
@@ -79,19 +79,9 @@ def test_traces_are_readable_by_python_can(reference):
 
 
 def test_a_killed_node_is_named_within_5_s_and_the_run_marked_incomplete(tmp_path):
-    cmd = [
-        sys.executable,
-        "-m",
-        "cosim.cli",
-        "run",
-        "profile1",
-        "--duration",
-        "600",
-        "--bus",
-        "udp_multicast",
-        "--out",
-        str(tmp_path),
-    ]
+    cmd = rbs_cmd(
+        "run", "profile1", "--duration", "600", "--bus", "udp_multicast", "--out", str(tmp_path)
+    )
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         victim = _wait_for_node(proc.pid, "bcu")

@@ -2,15 +2,15 @@
 
 import csv
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from support import rbs_cmd
 
 
 def rbs(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "cosim.cli", *args],
+        rbs_cmd(*args),
         capture_output=True,
         text=True,
         cwd=cwd,

@@ -1,7 +1,8 @@
 """Inspection: `rbs dump` on a live multi-process bus, `rbs run --dump` in process."""
 
 import subprocess
-import sys
+
+from support import rbs_cmd
 
 from cosim.multiproc import free_ports
 
@@ -9,10 +10,7 @@ from cosim.multiproc import free_ports
 def test_rbs_dump_prints_decoded_live_frames(tmp_path):
     port = free_ports(1)[0]
     run = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "cosim.cli",
+        rbs_cmd(
             "run",
             "profile1",
             "--duration",
@@ -23,25 +21,14 @@ def test_rbs_dump_prints_decoded_live_frames(tmp_path):
             str(port),
             "--out",
             str(tmp_path),
-        ],
+        ),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
     )
     try:
         dump = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "cosim.cli",
-                "dump",
-                "--port",
-                str(port),
-                "--count",
-                "200",
-                "--timeout",
-                "60",
-            ],
+            rbs_cmd("dump", "--port", str(port), "--count", "200", "--timeout", "60"),
             capture_output=True,
             text=True,
             timeout=120,
@@ -57,18 +44,7 @@ def test_rbs_dump_prints_decoded_live_frames(tmp_path):
 
 def test_rbs_run_dump_in_process(tmp_path):
     out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "cosim.cli",
-            "run",
-            "profile1",
-            "--duration",
-            "0.02",
-            "--dump",
-            "--out",
-            str(tmp_path),
-        ],
+        rbs_cmd("run", "profile1", "--duration", "0.02", "--dump", "--out", str(tmp_path)),
         capture_output=True,
         text=True,
     )

@@ -1,9 +1,9 @@
 """Scenario files and drive cycles: built-ins, user CSVs, one-line errors."""
 
 import subprocess
-import sys
 
 import pytest
+from support import rbs_cmd
 
 from cosim.errors import ConfigError
 from scenarios.cycles import PROFILE_LENGTH, builtin, load_cycle
@@ -64,7 +64,7 @@ def test_bad_csv_names_the_line(tmp_path):
 def test_rbs_run_reports_a_bad_scenario_in_one_line(tmp_path):
     (tmp_path / "bad.toml").write_text('cycle = "udds"\nduration = 0\n')
     out = subprocess.run(
-        [sys.executable, "-m", "cosim.cli", "run", str(tmp_path / "bad.toml")],
+        rbs_cmd("run", str(tmp_path / "bad.toml")),
         capture_output=True,
         text=True,
     )
