@@ -37,7 +37,7 @@ from cosim.codec import Database
 from cosim.errors import SimulationError
 from cosim.files import atomic_write
 from cosim.lockstep import Pacer, canonical
-from cosim.node import Node, NodeContext, NodeRuntime
+from cosim.node import Hook, Node, NodeContext, NodeRuntime
 
 log = logging.getLogger("rbs.multiproc")
 
@@ -167,12 +167,13 @@ def serve(
     index: int,
     loopback: bool,
     out: Path | None,
+    hooks: Sequence[Hook] = (),
 ) -> None:
     """Runs one node in this process until the scheduler says stop."""
     _enlarge_receive_buffer(data)
     sync_bus, ack_bus = control.open(control.sync_port), control.open(control.ack_port)
     counter = _SendCounter(data)
-    runtime = NodeRuntime(node, db, counter, ctx.dt)  # type: ignore[arg-type]
+    runtime = NodeRuntime(node, db, counter, ctx.dt, hooks=hooks)  # type: ignore[arg-type]
     runtime.start(ctx)
     collector = FrameCollector(loopback)
     last_done, own_prev = -1, 0

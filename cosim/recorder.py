@@ -21,13 +21,19 @@ TRACE_SUFFIXES = (".blf", ".asc")
 
 class Recorder(Node):
     """Samples S1..S25 every ``sample_period`` and, with ``trace_dir``, writes ``trace.blf``
-    and ``trace.asc`` (as ``.part`` files until `close` renames them)."""
+    and ``trace.asc`` (as ``.part`` files until `close` renames them), with ``markers``
+    (time, text) as comments in both."""
 
     name = "logger"
     decode_frames = False  # frames are decoded only when a sample is taken
 
     def __init__(
-        self, db: Database, n_ticks: int, sample_period: float = 0.1, trace_dir: Path | None = None
+        self,
+        db: Database,
+        n_ticks: int,
+        sample_period: float = 0.1,
+        trace_dir: Path | None = None,
+        markers: list[tuple[float, str]] | None = None,
     ):
         self.db = db
         self.rx = tuple(c.name for c in db.codecs if c.name not in CONTROL)
@@ -37,6 +43,7 @@ class Recorder(Node):
         self.trace_dir = trace_dir
         self.writers: list[tuple[can.io.generic.MessageWriter, Path]] = []
         self.frames = 0
+        self.markers = sorted(markers or [])  # (t, text): comments in the traces
 
     def start(self, ctx: NodeContext) -> None:
         self.dt = ctx.dt
@@ -77,6 +84,10 @@ class Recorder(Node):
             writer.on_message_received(frame)
 
     def step(self, t: float, rx: Inputs) -> Mapping[str, Mapping[str, float]]:
+        while self.markers and self.markers[0][0] <= t + 1e-9:
+            when, text = self.markers.pop(0)
+            for writer, _ in self.writers:
+                writer.log_event(text, when)
         k = rx.tick
         if k % self.every == 0:
             values: dict[str, float] = {}

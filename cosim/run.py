@@ -33,7 +33,7 @@ from cosim.errors import ConfigError
 from cosim.files import atomic_write
 from cosim.lockstep import run_in_process
 from cosim.multiproc import Control, Scheduler
-from cosim.node import Node, NodeContext, NodeRuntime, rx_filters
+from cosim.node import Hook, Node, NodeContext, NodeRuntime, rx_filters
 from cosim.recorder import Recorder
 
 log = logging.getLogger("rbs.run")
@@ -100,6 +100,8 @@ class RunOptions:
     progress: Callable[[int], None] | None = None
     describe: dict[str, Any] = field(default_factory=dict)
     observers: Sequence[Node] = ()
+    hooks: dict[str, list[Hook]] = field(default_factory=dict)  # by node name
+    markers: list[tuple[float, str]] = field(default_factory=list)  # trace comments (t, text)
     spawn: Callable[[str, int], list[str]] | None = None
     control: Control | None = None
 
@@ -116,7 +118,7 @@ def execute(
     index)``, with the logger and the observers here) on a multi-process one."""
     o = options or RunOptions()
     db = codec_mod.load()
-    recorder = Recorder(db, n_ticks, trace_dir=o.out if o.trace else None)
+    recorder = Recorder(db, n_ticks, trace_dir=o.out if o.trace else None, markers=o.markers)
     local = [recorder, *o.observers]
     buses: list[can.BusABC] = []
     scheduler = None
@@ -135,7 +137,8 @@ def execute(
             for node in [*nodes, *local]:
                 buses.append(bus.open(rx_filters(db, node.rx)))
             runtimes = [
-                NodeRuntime(n, db, b, ctx.dt) for n, b in zip([*nodes, *local], buses, strict=True)
+                NodeRuntime(n, db, b, ctx.dt, hooks=o.hooks.get(n.name, ()))
+                for n, b in zip([*nodes, *local], buses, strict=True)
             ]
         for rt in runtimes:
             rt.start(ctx)
@@ -188,19 +191,23 @@ def finish(
 
 def write_signals(path: Path, recorder: Recorder) -> None:
     """S1..S25 as Parquet: a time column, then one column per monitored signal."""
+    columns = [
+        (name, recorder.samples[:, i], {"unit": unit, "monitored": f"S{number}"})
+        for i, (number, name, unit) in enumerate(recorder.monitored)
+    ]
+    write_table(path, recorder.times, columns)
+
+
+def write_table(path: Path, times: np.ndarray, columns: list[tuple[str, np.ndarray, dict]]) -> None:
+    """A Parquet table, atomically: a time column, then (name, values, field metadata)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     fields = [pa.field("time", pa.float64(), metadata={"unit": "s"})]
-    columns = [pa.array(recorder.times)]
-    for i, (number, name, unit) in enumerate(recorder.monitored):
-        fields.append(
-            pa.field(name, pa.float64(), metadata={"unit": unit, "monitored": f"S{number}"})
-        )
-        columns.append(pa.array(recorder.samples[:, i]))
-    table = pa.Table.from_arrays(columns, schema=pa.schema(fields))
+    fields += [pa.field(name, pa.float64(), metadata=meta) for name, _, meta in columns]
+    arrays = [pa.array(times), *(pa.array(values) for _, values, _ in columns)]
     with atomic_write(path, "wb") as f:
-        pq.write_table(table, f)
+        pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields)), f)
 
 
 def _versions() -> dict[str, str]:

@@ -263,6 +263,20 @@ class Plant:
         for call, refs, n, values in self._calls(groups, "Get"):
             call(self._fmu.component, refs, n, values)
 
+    def set_parameter(self, name: str, value: float) -> None:
+        """Changes a tunable parameter between steps (FMI 2.0 allows it in step mode)."""
+        v = self._variable(name, ["parameter"])
+        if v.variability != "tunable":
+            raise ConfigError(
+                f"{self.path.name}: parameter '{name}' is fixed; it can only be "
+                "given when the plant is created"
+            )
+        try:
+            self._fmu.setReal([v.valueReference], [value])
+        except FMICallException as exc:
+            raise self._error(exc) from None
+        self._parameters.pop(name, None)
+
     def parameter(self, name: str) -> float:
         """Value of a parameter or calculated parameter as the FMU holds it."""
         if name not in self._parameters:  # fixed after initialisation: read once

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from cosim.node import Inputs, Node, NodeContext
 from plant.instance import Plant
 
@@ -61,6 +63,24 @@ SENSORS: dict[str, dict[str, tuple[str, float]]] = {
         "Vehicle_Speed": ("vehicle_speed", 0.0),
     },
 }
+#: The plant's true values of the physical monitored signals (and the true SOC), recorded
+#: in truth.parquet: signal -> (FMU output, offset).
+TRUTH = {
+    "Battery_SOC": ("battery_soc", 0.0),
+    **{
+        sig: src
+        for msg in (
+            "Batt_Sensors",
+            "Engine_Sensors",
+            "Motor1_Sensors",
+            "Motor2_Sensors",
+            "Driveline_Sensors",
+            "Wheel_Sensors",
+        )
+        for sig, src in SENSORS[msg].items()
+        if sig != "Clutch_Locked"
+    },
+}
 #: What the model reports about itself rather than measures, and states: never noisy.
 EXACT = {
     "Motor1_Torque_Max_Avail",
@@ -96,7 +116,7 @@ class PlantNode(Node):
         scenario = ctx.scenario
         self.plant = Plant(
             ctx.options.get("fmu"),
-            parameters=getattr(scenario, "parameters", {}),
+            parameters=ctx.options.get("plant_parameters", getattr(scenario, "parameters", {})),
             step=ctx.dt,
             start_time=0.0,
         )
@@ -109,10 +129,18 @@ class PlantNode(Node):
             for name, (sig, default) in COMMANDS.items()
         ]
         self.grade = getattr(scenario, "grade", 0.0)
+        self._out = ctx.options.get("out")
+        self._every = round(0.1 / ctx.dt)
+        self._truth = [] if self._out is not None else None
+        self._truth_index = [self.plant.output_index(out) for _, (out, _) in TRUTH.items()]
         self.metrics = Metrics(self.plant, getattr(scenario, "cycle", None), ctx.dt)
         self.plant.set(road_grade=self.grade)
 
     def step(self, t: float, rx: Inputs):
+        # row j of truth.parquet: what the frames the logger holds at row j of signals.parquet
+        # were sent with (tick 10 j - 1), and the initial state in row 0
+        if self._truth is not None and (rx.tick == 0 or (rx.tick + 1) % self._every == 0):
+            self._truth.append(self._real[self._truth_index].tolist())
         out = self._sensors()
         values = rx.values
         for array, index, sig, default in self._commands:
@@ -139,6 +167,20 @@ class PlantNode(Node):
             out[msg] = frame
         return out
 
+    def _write_truth(self) -> None:
+        """truth.parquet: the plant's own values of its monitored signals, before sensor
+        noise and sensor faults (ground truth for residuals), row for row beside
+        signals.parquet."""
+        from cosim.codec import load
+        from cosim.run import write_table
+
+        db = load()
+        units = {s.name: s.unit or "" for m in db.cantools.messages for s in m.signals}
+        values = np.array(self._truth)
+        values += np.array([offset for _, offset in TRUTH.values()])
+        columns = [(sig, values[:, i], {"unit": units.get(sig, "")}) for i, sig in enumerate(TRUTH)]
+        write_table(self._out / "truth.parquet", np.arange(len(values)) * 0.1, columns)
+
     def _layout(self) -> None:
         """Where each sensor signal comes from in the FMU's outputs (the Real ones, then the
         Boolean ones), its offset, and whether it is noisy."""
@@ -154,6 +196,12 @@ class PlantNode(Node):
 
     def finish(self) -> dict:
         summary = self.metrics.summary()
+        summary["parameters"] = {
+            n: self.plant.parameter(n)
+            for n in ("wheel_radius", "wheel_inertia", "battery_soc_init")
+        }
+        if self._truth:
+            self._write_truth()
         self.plant.close()
         return summary
 

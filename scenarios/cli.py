@@ -23,6 +23,16 @@ def _scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, help="seed of every random number (default: the scenario's)")
     p.add_argument("--no-noise", action="store_true", help="switch the sensor noise off")
     p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="NAME[:P=V,...]",
+        help="inject a fault of Table 2 (see `rbs faults`), e.g. F9 or "
+        "F9:onset=100,rate=0.2; repeat for several; a path to a .py file runs your "
+        "own FaultScript",
+    )
+    p.add_argument("--replace-faults", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument(
         "--bus",
         choices=BACKENDS,
         default="rbs_local",
@@ -48,6 +58,13 @@ def _scenario(args: argparse.Namespace):
         changes["seed"] = args.seed
     if args.no_noise:
         changes["noise"] = False
+    if args.fault or args.replace_faults:
+        from scenarios.scenario import check_faults
+
+        check_faults(args.fault, "--fault")
+        changes["faults"] = (
+            list(args.fault) if args.replace_faults else [*scenario.faults, *args.fault]
+        )
     return scenario.replace(**changes)
 
 
@@ -194,3 +211,23 @@ def summary_text(plant: dict) -> str:
         )
     lines.append(f"  fuel {1000 * plant['fuel_kg']:.0f} g, engine on {plant['engine_on_s']:.0f} s")
     return "\n".join(lines)
+
+
+def add_faults_command(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "faults",
+        help="list the faults that can be injected",
+        description="The faults of the paper's Table 2, with their parameters "
+        "and defaults. Use them as `rbs run --fault NAME[:param=value,...]`.",
+    )
+    p.set_defaults(func=_faults)
+
+
+def _faults(args: argparse.Namespace) -> int:
+    from faults.catalog import CATALOG
+
+    for cls in CATALOG.values():
+        params = ", ".join(f"{k}={p.default:g}" for k, p in cls.spec().items())
+        print(f"{cls.name:<4} {cls.description} [node {cls.node}, {cls.target}]")
+        print(f"     {params}")
+    return 0

@@ -1,17 +1,22 @@
-"""A scenario made into a run: the nodes of the testbed, their calibration and the FMU."""
+"""A scenario made into a run: the nodes of the testbed, their calibration, the FMU and the
+faults."""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
 from cosim.errors import ConfigError
+from cosim.files import atomic_write
 from cosim.multiproc import Control, exit_quietly_on_sigterm, free_ports, node_argv, serve
-from cosim.node import Node, NodeContext
+from cosim.node import Hook, Node, NodeContext
 from cosim.registry import node_class
 from cosim.run import DEFAULT_CHANNEL, MULTI_PROCESS, BusSpec, RunOptions, RunResult, execute
 from ecus.common import Calibration
+from faults.catalog import make
+from faults.script import FaultScript, hook
 from plant.build import fmu_path
 from plant.instance import Plant
 from scenarios.scenario import Scenario
@@ -19,9 +24,10 @@ from scenarios.scenario import Scenario
 #: The nodes of a full run: the driver, the six ECUs and the plant (the logger is added by
 #: the kernel).
 NODES = ("driver", "ptc", "bcu", "engine_ecu", "motor1_cu", "motor2_cu", "brake_cu", "plant")
+LEDGER = "faults.json"
 
 
-def context(scenario: Scenario) -> NodeContext:
+def context(scenario: Scenario, out: Path | None = None) -> NodeContext:
     """The context every node of a scenario's run gets."""
     fmu = fmu_path()
     # the vehicle as the scenario builds it (faults aside): what the controllers know
@@ -35,15 +41,57 @@ def context(scenario: Scenario) -> NodeContext:
         dt=scenario.dt,
         seed=scenario.seed,
         scenario=scenario,
-        options={"fmu": fmu, "calibration": Calibration.from_parameters(built)},
+        options={
+            "fmu": fmu,
+            "calibration": Calibration.from_parameters(built),
+            "built": built,
+            "out": out,
+        },
     )
+
+
+def faults(scenario: Scenario, ctx: NodeContext) -> list[FaultScript]:
+    """The scenario's fault scripts, bound to the run; their parameter changes at onset 0
+    go into the plant's parameters (``ctx.options["plant_parameters"]``)."""
+    scripts = [make(spec) for spec in scenario.faults]
+    for s in scripts:
+        if s.node not in NODES:
+            raise ConfigError(f"fault {s.name}: attaches to node '{s.node}', not in this run")
+        s.bind(ctx)
+    overrides: dict[str, float] = {}
+    for s in scripts:
+        overrides.update(s.initial_parameters())
+    ctx.options["plant_parameters"] = {**scenario.parameters, **overrides}
+    return scripts
+
+
+def hooks_by_node(scripts: Sequence[FaultScript]) -> dict[str, list[Hook]]:
+    out: dict[str, list[Hook]] = {}
+    for s in scripts:
+        out.setdefault(s.node, []).append(hook(s))
+    return out
+
+
+def ledger(scripts: Sequence[FaultScript]) -> list[dict]:
+    """Ground truth: every fault of the run and when it is active."""
+    return [s.describe() for s in scripts]
+
+
+def markers(scripts: Sequence[FaultScript], duration: float) -> list[tuple[float, str]]:
+    """Trace comments at each fault's onset and end."""
+    out = []
+    for s in scripts:
+        out.append((s.onset, f"fault {s.name} on: {s.description}"))
+        if s.end <= duration:
+            out.append((s.end, f"fault {s.name} off"))
+    return sorted(out)
 
 
 def make_nodes(names=NODES) -> list[Node]:
     return [node_class(name)() for name in names]
 
 
-def describe(scenario: Scenario, fmu: Path) -> dict:
+def describe(scenario: Scenario, fmu: Path, scripts: Sequence[FaultScript]) -> dict:
     from cosim.run import sha256
 
     return {
@@ -51,6 +99,7 @@ def describe(scenario: Scenario, fmu: Path) -> dict:
         "seed": scenario.seed,
         "fmu": fmu.name,
         "fmu_sha256": sha256(fmu),
+        "faults": ledger(scripts),
     }
 
 
@@ -69,9 +118,21 @@ def run(
     ``port`` (and the two above it for control) if given, else on free ports.
     ``control_loss`` drops that share of the lockstep's control frames, for testing."""
     bus = bus or BusSpec()
-    ctx = context(scenario)
+    ctx = context(scenario, out)
+    scripts = faults(scenario, ctx)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        with atomic_write(out / LEDGER) as f:
+            json.dump(ledger(scripts), f, indent=2)
     options = RunOptions(
-        out, trace, realtime, progress, describe(scenario, ctx.options["fmu"]), observers
+        out,
+        trace,
+        realtime,
+        progress,
+        describe(scenario, ctx.options["fmu"], scripts),
+        observers,
+        hooks=hooks_by_node(scripts),
+        markers=markers(scripts, scenario.duration),
     )
     if bus.interface in MULTI_PROCESS:
         data_port, sync_port, ack_port = (port, port + 1, port + 2) if port else free_ports(3)
@@ -104,14 +165,17 @@ def scenario_args(scenario: Scenario) -> list[str]:
     """Command-line arguments that rebuild this scenario in another process."""
     if scenario.source is None:
         raise ConfigError("a multi-process run needs a scenario file")
-    return [
+    args = [
         str(scenario.source),
         "--duration",
         repr(scenario.duration),
         "--seed",
         str(scenario.seed),
-        *([] if scenario.noise else ["--no-noise"]),
+        "--replace-faults",
     ]
+    for spec in scenario.faults:
+        args += ["--fault", spec]
+    return args + ([] if scenario.noise else ["--no-noise"])
 
 
 def serve_node(
@@ -125,13 +189,16 @@ def serve_node(
     node = node_class(name)()
     db = codec.load()
     data = bus.open(rx_filters(db, node.rx))
+    ctx = context(scenario, out)
+    scripts = faults(scenario, ctx)
     serve(
         node,
-        context(scenario),
+        ctx,
         db,
         data,
         control,
         index,
         loopback=bus.interface == "udp_multicast",
         out=out,
+        hooks=hooks_by_node(scripts).get(name, []),
     )

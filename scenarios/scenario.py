@@ -8,6 +8,8 @@
     noise = true              # sensor noise, variance 0.6 % of the signal's square
     grade = 0.0               # road grade, rad
 
+    faults = ["F9:onset=100"] # faults of Table 2 by name, with parameters (`rbs faults`)
+
     [parameters]              # plant FMU parameters, by name
     battery_soc_init = 0.6
 
@@ -26,12 +28,12 @@ from cosim.errors import ConfigError
 from scenarios.cycles import Cycle, load_cycle
 
 SCENARIO_DIR = Path(__file__).resolve().parent
-FIELDS = {"name", "cycle", "duration", "dt", "seed", "noise", "grade", "parameters"}
+FIELDS = {"name", "cycle", "duration", "dt", "seed", "noise", "grade", "parameters", "faults"}
 
 
 @dataclass
 class Scenario:
-    """One run: drive cycle, length, tick, seed, noise, plant parameters."""
+    """One run: drive cycle, length, tick, seed, noise, plant parameters, faults."""
 
     name: str
     cycle: Cycle
@@ -41,6 +43,7 @@ class Scenario:
     noise: bool = True
     grade: float = 0.0
     parameters: dict[str, float] = field(default_factory=dict)
+    faults: list[str] = field(default_factory=list)  # NAME[:param=value,...], see rbs faults
     source: Path | None = None
 
     @property
@@ -65,6 +68,17 @@ def _number(path: Path, key: str, value: Any, positive: bool = False) -> float:
     if positive and value <= 0:
         raise ConfigError(f"{path}: field '{key}': must be positive, got {value!r}")
     return float(value)
+
+
+def check_faults(specs: list[str], where: str) -> None:
+    """Each fault spec names a fault and valid parameters; a ConfigError says which not."""
+    from faults.catalog import make
+
+    for spec in specs:
+        try:
+            make(spec)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
 
 
 def builtin_scenarios() -> list[str]:
@@ -106,6 +120,12 @@ def load_scenario(spec: str | Path) -> Scenario:
     params = data.get("parameters", {})
     if not isinstance(params, dict):
         raise ConfigError(f"{path}: field 'parameters': must be a table of name = number")
+    faults = data.get("faults", [])
+    if not isinstance(faults, list) or not all(isinstance(f, str) for f in faults):
+        raise ConfigError(
+            f'{path}: field \'faults\': must be a list of fault names, as "F9" or "F9:onset=100"'
+        )
+    check_faults(faults, f"{path}: field 'faults'")
     seed = data.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"{path}: field 'seed': must be a non-negative integer, got {seed!r}")
@@ -121,6 +141,7 @@ def load_scenario(spec: str | Path) -> Scenario:
         noise=noise,
         grade=_number(path, "grade", data.get("grade", 0.0)),
         parameters={k: _number(path, f"parameters.{k}", v) for k, v in params.items()},
+        faults=faults,
         source=path,
     )
     if abs(round(0.1 / scenario.dt) * scenario.dt - 0.1) > 1e-12:

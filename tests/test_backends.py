@@ -115,3 +115,12 @@ def _wait_for_node(parent: int, name: str) -> int:
                 return int(pid)
         time.sleep(0.2)
     raise AssertionError(f"node process {name} never started")
+
+
+def test_faults_give_the_same_bits_across_processes(tmp_path):
+    faulty = SCENARIO.replace(duration=5.0, faults=["F9:onset=1", "F2:onset=2", "F12:onset=3"])
+    run(faulty, tmp_path / "local", BusSpec("rbs_local"))
+    run(faulty, tmp_path / "multi", BusSpec("udp_multicast"))
+    assert same_signals(tmp_path / "local", tmp_path / "multi")
+    truth = [pq.read_table(tmp_path / d / "truth.parquet") for d in ("local", "multi")]
+    assert truth[0].equals(truth[1])

@@ -28,9 +28,10 @@
     X(REAL,    PARAMETER,  FIXED,      rolling_resistance,        0.009,   0.0,    1.0,   "1",      "Rolling resistance coefficient") \
     X(REAL,    PARAMETER,  FIXED,      gravity,                   9.81,    0.0,    NOLIM, "m/s2",   "Acceleration due to gravity") \
     X(REAL,    PARAMETER,  FIXED,      vehicle_speed_init,        0.0,     -70.0,  70.0,  "m/s",    "Initial vehicle speed (clutch open)") \
-    /* wheel and brake (fault targets F8 wheel inertia, F14 wheel radius) */ \
-    X(REAL,    PARAMETER,  FIXED,      wheel_radius,              0.305,   0.05,   2.0,   "m",      "Wheel rolling radius") \
-    X(REAL,    PARAMETER,  FIXED,      wheel_inertia,             3.6,     0.0,    NOLIM, "kg.m2",  "Inertia of the four wheels together") \
+    /* wheel and brake (fault targets F8 wheel inertia, F14 wheel radius: tunable, so that a \
+       fault may strike mid-run) */ \
+    X(REAL,    PARAMETER,  TUNABLE,    wheel_radius,              0.305,   0.05,   2.0,   "m",      "Wheel rolling radius") \
+    X(REAL,    PARAMETER,  TUNABLE,    wheel_inertia,             3.6,     0.0,    NOLIM, "kg.m2",  "Inertia of the four wheels together") \
     X(REAL,    PARAMETER,  FIXED,      brake_torque_max,          3500.0,  0.0,    NOLIM, "N.m",    "Maximum friction brake torque at the wheels (eq. 22)") \
     /* transmission (Appendix A: two gears 1.86 and 1) */ \
     X(REAL,    PARAMETER,  FIXED,      final_drive_ratio,         4.0,     0.1,    NOLIM, "1",      "Final drive ratio") \

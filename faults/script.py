@@ -1,0 +1,212 @@
+"""The CAPL-like fault-script API.
+
+A fault script is a small class attached to one node, reacting to events as a CANoe CAPL
+test node does:
+
+    on_start()                 the run begins
+    on_message(name, frame)    a message the node receives (by DBC name)
+    on_timer()                 every ``timer`` seconds of virtual time, if set
+    on_tx(name, frame)         a message the node sends: return it, a changed frame, or None
+    output(frame)              send an extra frame now
+    write(text)                a line in the run's log
+
+Time is the virtual clock (``self.now``); randomness comes from ``self.rng``, seeded by the
+run's seed only. Every script has an onset and an optional end (``active`` says whether the
+fault is on now) and a severity; its other parameters are declared in ``params``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import can
+import numpy as np
+
+from cosim.codec import Database, load
+from cosim.errors import ConfigError
+from cosim.node import Hook, NodeContext, NodeRuntime, make_frame
+
+log = logging.getLogger("rbs.fault")
+
+
+@dataclass(frozen=True)
+class Param:
+    """A fault parameter: default value and what it means."""
+
+    default: float
+    help: str
+
+
+COMMON = {
+    "onset": Param(100.0, "s: when the fault starts"),
+    "end": Param(float("inf"), "s: when it ends (default: never)"),
+    "severity": Param(0.1, "the fault's size (Delta of eq. 30 for sensor and parametric faults)"),
+}
+
+
+class FaultScript:
+    """Base of every fault script. Subclasses set the class attributes and the handlers."""
+
+    #: the fault's name (F2 ... F17, or a user's own)
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    #: the node it attaches to (a registry name: "ptc", "bcu", "plant", ...)
+    node: ClassVar[str] = ""
+    #: what it acts on, for the ledger: a message, signal or parameter name
+    target: ClassVar[str] = ""
+    #: its own parameters beyond onset, end and severity
+    params: ClassVar[dict[str, Param]] = {}
+    #: the period of on_timer in seconds, or None
+    timer: ClassVar[float | None] = None
+
+    def __init__(self, **values: float):
+        spec = self.spec()
+        unknown = sorted(set(values) - set(spec))
+        if unknown:
+            near = difflib.get_close_matches(unknown[0], spec, n=1)
+            hint = f" (did you mean {near[0]}?)" if near else ""
+            raise ConfigError(
+                f"fault {self.name}: no parameter '{unknown[0]}'{hint}; "
+                f"parameters: {', '.join(spec)}"
+            )
+        self.values = {k: float(values.get(k, p.default)) for k, p in spec.items()}
+        if not self.values["end"] > self.values["onset"] >= 0:
+            raise ConfigError(
+                f"fault {self.name}: needs 0 <= onset < end, got onset="
+                f"{self.values['onset']:g} end={self.values['end']:g}"
+            )
+        self.onset, self.end = self.values["onset"], self.values["end"]
+        self.severity = self.values["severity"]
+        self.now = 0.0
+        self.runtime: NodeRuntime | None = None
+        self.db: Database = load()
+        self.rng = np.random.default_rng(0)
+        self._next_timer = 0.0
+
+    @classmethod
+    def spec(cls) -> dict[str, Param]:
+        return {**COMMON, **cls.params}
+
+    def bind(self, ctx: NodeContext) -> None:
+        """Gives the script the run's context and its random generator, from the run's seed
+        and the fault's name."""
+        self.ctx = ctx
+        self.rng = ctx.rng(f"fault {self.name}")
+
+    def describe(self) -> dict[str, Any]:
+        """The fault's ledger entry."""
+        return {
+            "fault": self.name,
+            "description": self.description,
+            "node": self.node,
+            "target": self.target,
+            "onset": self.onset,
+            "end": None if self.end == float("inf") else self.end,
+            "severity": self.severity,
+            "params": {k: v for k, v in self.values.items() if k in self.params},
+        }
+
+    def active(self, t: float | None = None) -> bool:
+        t = self.now if t is None else t
+        return self.onset <= t < self.end
+
+    # -- what a script writes ----------------------------------------------------------------
+
+    def on_start(self) -> None:
+        """The run begins."""
+
+    def on_tick(self) -> None:
+        """Every tick, before the node steps."""
+
+    def on_message(self, name: str, frame: can.Message) -> can.Message | None:
+        """A received message; return it (or a changed one, or None to drop it)."""
+        return frame
+
+    def on_timer(self) -> None:
+        """Every ``timer`` seconds of virtual time."""
+
+    def on_tx(self, name: str, frame: can.Message) -> can.Message | None:
+        """A message the node sends; return it, a changed frame, or None to drop it."""
+        return frame
+
+    def output(self, frame: can.Message) -> None:
+        """Sends an extra frame in this tick."""
+        assert self.runtime is not None
+        self.runtime.output(frame)
+
+    def write(self, text: str) -> None:
+        log.info("t = %.2f s %s: %s", self.now, self.name, text)
+
+    # -- helpers over the DBC ----------------------------------------------------------------
+
+    def message_name(self, frame: can.Message) -> str | None:
+        codec = self.db.by_id.get((frame.arbitration_id, frame.is_extended_id))
+        return codec.name if codec else None
+
+    def change(self, frame: can.Message, **changes) -> can.Message:
+        """A copy of a frame with signals changed: each value or a function of the old one."""
+        codec = self.db.by_id[(frame.arbitration_id, frame.is_extended_id)]
+        values = codec.decode(frame.data)
+        for signal, new in changes.items():
+            values[signal] = new(values[signal]) if callable(new) else new
+        return make_frame(
+            frame.timestamp, frame.arbitration_id, frame.is_extended_id, codec.encode(values)
+        )
+
+    def initial_parameters(self) -> dict[str, float]:
+        """Plant parameters this fault sets before the first step (parametric faults at 0)."""
+        return {}
+
+
+class _Adapter(Hook):
+    """Puts a FaultScript into a node runtime's hook chain."""
+
+    def __init__(self, script: FaultScript):
+        self.script = script
+
+    def on_start(self, runtime: NodeRuntime) -> None:
+        self.script.runtime = runtime
+        self.script.on_start()
+
+    def on_tick(self, tick: int, t: float) -> None:
+        s = self.script
+        s.now = t
+        s.on_tick()
+        if s.timer and t + 1e-9 >= s._next_timer:
+            s._next_timer = t + s.timer
+            s.on_timer()
+
+    def on_rx(self, frame: can.Message) -> can.Message | None:
+        name = self.script.message_name(frame)
+        return self.script.on_message(name, frame) if name else frame
+
+    def on_tx(self, frame: can.Message) -> can.Message | None:
+        name = self.script.message_name(frame)
+        return self.script.on_tx(name, frame) if name else frame
+
+
+def hook(script: FaultScript) -> Hook:
+    """The runtime hook that runs a fault script."""
+    return _Adapter(script)
+
+
+def parse_values(text: str, where: str) -> dict[str, float]:
+    """``onset=100,end=200`` as a dict of numbers; a ConfigError names what is wrong."""
+    values: dict[str, float] = {}
+    for item in filter(None, (p.strip() for p in text.split(","))):
+        key, sep, raw = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            values[key.strip()] = float(raw)
+        except ValueError:
+            raise ConfigError(f"{where}: '{item}' is not name=number") from None
+    return values
+
+
+def plain(values: Mapping[str, float]) -> str:
+    return ",".join(f"{k}={v!r}" for k, v in values.items())
