@@ -75,7 +75,13 @@ def test_traces_are_readable_by_python_can(reference):
     assert len(blf) == len(asc) > 100_000
     assert blf[0].timestamp == 0.0 and blf[-1].timestamp == pytest.approx(60.0)  # the last tick
     manifest = json.loads((reference / "manifest.json").read_text())
-    assert {"trace.blf", "trace.asc", "signals.parquet"} == set(manifest["files"])
+    assert set(manifest["files"]) == {
+        "trace.blf",
+        "trace.asc",
+        "signals.parquet",
+        "truth.parquet",
+        "faults.json",
+    }
 
 
 def test_a_killed_node_is_named_within_5_s_and_the_run_marked_incomplete(tmp_path):
