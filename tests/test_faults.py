@@ -94,6 +94,8 @@ def parameter(name, out, s, nominal):
     if name == "F13":
         assert truth["Battery_SOC"][0] == pytest.approx(0.55)
         assert s["Battery_SOC"][1] == pytest.approx(0.5, abs=1e-3)  # the BCU still believes 0.5
+        ref_truth = table(nominal, "truth")  # and the fuller battery has the higher voltage
+        assert truth["Battery_Voltage"][0] > ref_truth["Battery_Voltage"][0] + 1.0
     else:
         after = s["time"] > ONSET + 0.5
         ref = table(nominal)
