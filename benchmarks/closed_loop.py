@@ -1,7 +1,7 @@
 """Real-time factor of the closed loop (simulated seconds per wall second) on each backend,
 with and without trace files, measured in one run; then where the in-process time goes.
 
-Usage: python benchmarks/closed_loop.py [--seconds 1400] [--multi-seconds 120]
+Usage: python benchmarks/closed_loop.py [--seconds 1400] [--multi-seconds 120] [--repeat 3]
 
 The multi-process backend is timed over a shorter stretch (its start-up of eight processes
 is excluded by timing two lengths and taking the difference).
@@ -31,11 +31,15 @@ CATEGORIES = {
 }
 
 
-def timed(scenario, bus: BusSpec, trace: bool) -> float:
-    with tempfile.TemporaryDirectory() as out:
-        start = time.perf_counter()
-        run(scenario, Path(out), bus, trace=trace)
-        return time.perf_counter() - start
+def timed(scenario, bus: BusSpec, trace: bool, repeat: int = 1) -> float:
+    """Wall time of a run: the best of ``repeat`` (the machine's noise only adds time)."""
+    best = float("inf")
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory() as out:
+            start = time.perf_counter()
+            run(scenario, Path(out), bus, trace=trace)
+            best = min(best, time.perf_counter() - start)
+    return best
 
 
 def shares(scenario) -> dict[str, float]:
@@ -62,6 +66,12 @@ def main() -> None:
     parser.add_argument(
         "--multi-seconds", type=float, default=120.0, help="multi-process run length"
     )
+    parser.add_argument(
+        "--repeat",
+        type=int,
+        default=3,
+        help="in-process runs are timed this many times, the best kept",
+    )
     args = parser.parse_args()
     base = load_scenario("profile1")
     full = base.replace(duration=args.seconds)
@@ -70,7 +80,7 @@ def main() -> None:
     for interface in ("rbs_local", "virtual"):
         for trace in (False, True):
             seconds = args.seconds if interface == "rbs_local" else min(args.seconds, 120.0)
-            wall = timed(base.replace(duration=seconds), BusSpec(interface), trace)
+            wall = timed(base.replace(duration=seconds), BusSpec(interface), trace, args.repeat)
             rows.append((interface, trace, seconds / wall))
     short, long_ = args.multi_seconds / 4, args.multi_seconds
     for trace in (False, True):

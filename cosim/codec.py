@@ -96,6 +96,7 @@ class FrameCodec:
         if self._struct is not None:  # straight-line code for this layout, as namedtuple does
             self.encode = self._compile_encoder()  # type: ignore[method-assign]
             self.decode = self._compile_decoder()  # type: ignore[method-assign]
+            self.decode_into = self._compile_decoder_into()  # type: ignore[method-assign]
         counters = [s.name for s in self.signals if s.name.endswith("_Counter")]
         self.counter: str | None = counters[0] if counters else None
 
@@ -162,6 +163,25 @@ class FrameCodec:
             f"    return {{{', '.join(items)}}}",
         ]
         return _compile(lines, "decode", unpack_from=self._struct.unpack_from)
+
+    def _compile_decoder_into(self):
+        """`decode_into` for a struct layout: `decode`, written straight into a table."""
+        raws = [f"r{i}" for i in range(len(self.signals))]
+        lines = [
+            "def decode_into(data, values):",
+            f"    if len(data) < {self.length}:",
+            f"        raise ValueError(f'{self.name}: {{len(data)}} data bytes, the DBC says "
+            f"{self.length}')",
+            f"    {', '.join(raws)}, = unpack_from(data)",
+        ]
+        for r, s in zip(raws, self.signals, strict=True):
+            expr = r if s.integer else f"{r} * {s.scale!r} + {s.offset!r}"
+            lines.append(f"    values[{s.name!r}] = {expr}")
+        return _compile(lines, "decode_into", unpack_from=self._struct.unpack_from)
+
+    def decode_into(self, data: bytes | bytearray, values: dict[str, float]) -> None:
+        """Decodes the frame's signals into ``values`` (as ``values.update(decode(data))``)."""
+        values.update(self.decode(data))
 
 
 def _compile(lines: list[str], name: str, **namespace):

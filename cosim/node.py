@@ -80,6 +80,8 @@ class Node:
     #: decode received frames into ``rx.values`` (a node that decodes lazily, from
     #: ``rx.frames``, sets this False)
     decode_frames: bool = True
+    #: call `on_frame` for every frame (None: if the class defines it)
+    wants_frames: bool | None = None
 
     def start(self, ctx: NodeContext) -> None:
         """Called once before the first tick."""
@@ -198,7 +200,8 @@ class NodeRuntime:
         self._rx = frozenset(node.rx)
         self._tx = [(db.codec(name), self._period(db.codec(name))) for name in node.tx]
         self._alive: dict[str, int] = {c.counter: 0 for c, _ in self._tx if c.counter}
-        self._wants_frames = type(node).on_frame is not Node.on_frame
+        wants = node.wants_frames
+        self._wants_frames = type(node).on_frame is not Node.on_frame if wants is None else wants
         self.rx_count = self.tx_count = 0
         self._outbox: list[can.Message] = []
         self.sent_last_tick = 0
@@ -225,6 +228,29 @@ class NodeRuntime:
 
     def deliver(self, tick: int, frames: Sequence[can.Message]) -> None:
         """Takes in the frames of the previous tick (already in canonical order)."""
+        if self.hooks or self.node.decode_frames or self._wants_frames:
+            self._deliver(tick, frames)
+            return
+        # a passive listener that decodes nothing (the logger): keep the latest frames
+        self.inputs.tick = tick
+        self.rx_count += len(frames)
+        standard, rx = self.db.by_standard_id, self._rx
+        last_tick, last_frame = self.inputs.last_tick, self.inputs.frames
+        for frame in frames:
+            codec = standard.get(frame.arbitration_id)
+            if (
+                codec is None
+                or frame.is_extended_id
+                or frame.is_remote_frame
+                or frame.is_error_frame
+            ):
+                self.rx_count -= 1
+                self._deliver(tick, (frame,))  # the general path sorts these out
+            elif codec.name in rx:
+                last_tick[codec.name] = tick
+                last_frame[codec.name] = frame
+
+    def _deliver(self, tick: int, frames: Sequence[can.Message]) -> None:
         inputs = self.inputs
         inputs.tick = tick
         standard, rx, hooks, decode = (
@@ -251,18 +277,20 @@ class NodeRuntime:
             name = codec.name
             if name not in rx:  # on the bus, but not for this node
                 continue
-            decoded = None
             if decode:
                 try:
-                    decoded = codec.decode(frame.data)
+                    if on_frame is None:
+                        codec.decode_into(frame.data, values)
+                    else:
+                        decoded = codec.decode(frame.data)
+                        values.update(decoded)
                 except ValueError as exc:
                     self._problem("malformed", frame, str(exc))
                     continue
-                values.update(decoded)
             last_tick[name] = tick
             last_frame[name] = frame
             if on_frame is not None:
-                on_frame(tick, frame, decoded)
+                on_frame(tick, frame, decoded if decode else None)
 
     def _through_rx(self, frame: can.Message) -> can.Message | None:
         for hook in self.hooks:

@@ -41,6 +41,7 @@ class Recorder(Node):
         self.n_ticks = n_ticks
         self.sample_period = sample_period
         self.trace_dir = trace_dir
+        self.wants_frames = trace_dir is not None  # frames one by one only for the traces
         self.writers: list[tuple[can.io.generic.MessageWriter, Path]] = []
         self.frames = 0
         self.markers = sorted(markers or [])  # (t, text): comments in the traces
@@ -90,12 +91,11 @@ class Recorder(Node):
                 writer.log_event(text, when)
         k = rx.tick
         if k % self.every == 0:
-            values: dict[str, float] = {}
+            latest, codecs = self._latest, self.db.by_name
             for name, frame in rx.frames.items():
                 with contextlib.suppress(ValueError):  # a short frame: keep the last good values
-                    values.update(self.db.by_name[name].decode(frame.data))
-            self._latest.update(values)
-            self.samples[k // self.every] = [self._latest.get(n, 0.0) for n in self._names]
+                    codecs[name].decode_into(frame.data, latest)
+            self.samples[k // self.every] = [latest.get(n, 0.0) for n in self._names]
         return {}
 
     def close(self, keep: bool = True) -> list[Path]:

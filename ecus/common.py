@@ -44,10 +44,11 @@ class Calibration:
         return cls(**{k: float(v) for k, v in parameters.items() if k in names})
 
     def gear_ratio(self, gear: int) -> float:
-        return {1: self.gear1_ratio, 2: self.gear2_ratio}.get(gear, 0.0)
+        """Gearbox ratio of a gear (0 in neutral)."""
+        return self.gear1_ratio if gear == 1 else (self.gear2_ratio if gear == 2 else 0.0)
 
     def gear_efficiency(self, gear: int) -> float:
-        return {1: self.gear1_efficiency, 2: self.gear2_efficiency}.get(gear, 1.0)
+        return self.gear1_efficiency if gear == 1 else (self.gear2_efficiency if gear == 2 else 1.0)
 
 
 def calibration(ctx) -> Calibration:

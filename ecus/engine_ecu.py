@@ -16,8 +16,9 @@ class EngineECU(Node):
     tx = ("Engine_Cmd",)
 
     def step(self, t: float, rx: Inputs):
-        on = rx.get("Engine_On_Command") >= 0.5
-        demand = rx.get("Engine_Torque_Demand")
-        hi, lo = rx.get("Max_Engine_Torque"), rx.get("Min_Engine_Torque")
+        get = rx.values.get  # the latest received values
+        on = get("Engine_On_Command", 0.0) >= 0.5
+        demand = get("Engine_Torque_Demand", 0.0)
+        hi, lo = get("Max_Engine_Torque", 0.0), get("Min_Engine_Torque", 0.0)
         theta = clamp((demand - lo) / (hi - lo), 0.0, 1.0) if on and hi - lo > 1.0 else 0.0
         return {"Engine_Cmd": {"Engine_Command": theta, "Engine_On": 1.0 if on else 0.0}}

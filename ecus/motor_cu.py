@@ -31,14 +31,15 @@ class MotorCU(Node):
         )
 
     def step(self, t: float, rx: Inputs):
+        get = rx.values.get  # the latest received values
         demand, up, down, avail_hi, avail_lo, command = self._signals
-        d = rx.get(demand)
+        d = get(demand, 0.0)
         if d >= 0.0:
-            hi = rx.get(avail_hi)
-            cmd = min(d, rx.get(up)) / hi if hi > 1e-3 else 0.0
+            hi = get(avail_hi, 0.0)
+            cmd = min(d, get(up, 0.0)) / hi if hi > 1e-3 else 0.0
         else:
-            lo = -rx.get(avail_lo)
-            cmd = -min(-d, rx.get(down)) / lo if lo > 1e-3 else 0.0
+            lo = -get(avail_lo, 0.0)
+            cmd = -min(-d, get(down, 0.0)) / lo if lo > 1e-3 else 0.0
         return {self.tx[0]: {command: clamp(cmd, -1.0, 1.0)}}
 
 

@@ -119,10 +119,11 @@ class PowertrainController(Node):
     # -- the tick --------------------------------------------------------------------------------
 
     def step(self, t: float, rx: Inputs):
+        get = rx.values.get  # the latest received values
         s, cal = self.s, self.cal
-        v = self.speed(rx.get("Vehicle_Speed"))
-        demand = rx.get("Driver_Torque_Demand")
-        soc = rx.get("Battery_SOC", self.soc_target)
+        v = self.speed(get("Vehicle_Speed", 0.0))
+        demand = get("Driver_Torque_Demand", 0.0)
+        soc = get("Battery_SOC", self.soc_target)
         w_wh = v / cal.wheel_radius
         self.power(demand * w_wh)
         self._shift(t, v)
@@ -136,15 +137,15 @@ class PowertrainController(Node):
         if wanted and not self.engine_on:
             self.on_since = t
         self.engine_on = wanted
-        started = rx.get("Engine_Speed") > 0.9 * cal.engine_idle_speed
+        started = get("Engine_Speed", 0.0) > 0.9 * cal.engine_idle_speed
         clutch = 1.0 if self.engine_on and started and not shifting else 0.0
-        locked = rx.get("Clutch_Locked") >= 0.5 and clutch == 1.0
+        locked = get("Clutch_Locked", 0.0) >= 0.5 and clutch == 1.0
         p_dis, p_chg = self._battery_limits(soc)
 
-        t1_hi, t1_lo = rx.get("Motor1_Torque_Max_Avail"), rx.get("Motor1_Torque_Min_Avail")
-        t2_hi, t2_lo = rx.get("Motor2_Torque_Max_Avail"), rx.get("Motor2_Torque_Min_Avail")
-        e_hi, e_lo = rx.get("Engine_Torque_Max_Avail"), rx.get("Engine_Torque_Min_Avail")
-        w1, w2 = abs(rx.get("Motor1_Speed")), abs(rx.get("Motor2_Speed"))
+        t1_hi, t1_lo = get("Motor1_Torque_Max_Avail", 0.0), get("Motor1_Torque_Min_Avail", 0.0)
+        t2_hi, t2_lo = get("Motor2_Torque_Max_Avail", 0.0), get("Motor2_Torque_Min_Avail", 0.0)
+        e_hi, e_lo = get("Engine_Torque_Max_Avail", 0.0), get("Engine_Torque_Min_Avail", 0.0)
+        w1, w2 = abs(get("Motor1_Speed", 0.0)), abs(get("Motor2_Speed", 0.0))
         t_e = t1 = t2 = brake = 0.0
 
         if v < s.stop_speed and demand <= 0.0:  # at a stop: the friction brake holds
@@ -155,7 +156,7 @@ class PowertrainController(Node):
                 charge = clamp(
                     s.charge_gain * (self.soc_target - soc), -s.charge_power_max, s.charge_power_max
                 )
-                w_e = max(rx.get("Engine_Speed"), cal.engine_idle_speed)
+                w_e = max(get("Engine_Speed", 0.0), cal.engine_idle_speed)
                 t_e = clamp((demand * w_wh / eta1 + charge) / w_e, 0.0, e_hi)
                 rest = demand - t_e * n1 * eta1
             # electric: motor2 first, then motor1 through the gearbox, within battery power

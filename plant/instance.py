@@ -111,6 +111,7 @@ class Plant:
         self._index = {
             n: (t, i) for t, (names, _) in self._inputs.items() for i, n in enumerate(names)
         }
+        self._do_step = self._fmu.dll.fmi2DoStep
         self._writes = self._calls(self._inputs, "Set")
         self._reads = self._calls(self._outputs, "Get")
         self._out_index = {
@@ -237,24 +238,29 @@ class Plant:
         return i
 
     def step(self) -> None:
-        """Writes all inputs, advances one communication step, reads all outputs."""
+        """Writes all inputs, advances one communication step, reads all outputs.
+
+        The hot path calls the FMI functions fmpy loaded (with the argument types fmpy gave
+        them) directly, checking each status as fmpy's wrapper would."""
         c = self._fmu.component
-        try:
-            for call, refs, n, values in self._writes:
-                call(c, refs, n, values)
-            self._fmu.fmi2DoStep(
-                c, self.start_time + self.steps * self.step_size, self.step_size, 1
-            )
-            self.steps += 1
-            for call, refs, n, values in self._reads:
-                call(c, refs, n, values)
-        except FMICallException as exc:
-            raise self._error(exc) from None
+        for call, refs, n, values in self._writes:
+            if call(c, refs, n, values) > 1:
+                self._failed(call)
+        status = self._do_step(c, self.start_time + self.steps * self.step_size, self.step_size, 1)
+        if status > 1:
+            self._failed(self._do_step)
+        self.steps += 1
+        for call, refs, n, values in self._reads:
+            if call(c, refs, n, values) > 1:
+                self._failed(call)
+
+    def _failed(self, call) -> None:
+        raise self._error(FMICallException(function=call.__name__, status=3))
 
     def _calls(self, groups: dict[str, tuple[list[str], _Buffers]], verb: str) -> list[tuple]:
-        """The FMI calls that move every value of ``groups``, one per non-empty type."""
+        """The FMI functions that move every value of ``groups``, one per non-empty type."""
         return [
-            (getattr(self._fmu, f"fmi2{verb}{t}"), b.refs, b.n, b.values)
+            (getattr(self._fmu.dll, f"fmi2{verb}{t}"), b.refs, b.n, b.values)
             for t, (_, b) in groups.items()
             if b.n
         ]

@@ -8,6 +8,7 @@ asks for it, then applies the latest commands and steps the FMU from t to t + dt
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 
@@ -209,31 +210,30 @@ class PlantNode(Node):
 class Metrics:
     """Figures of a run from the plant's true (noise-free) outputs."""
 
+    #: the outputs `update` reads, in the order it unpacks them
+    READS = (
+        "vehicle_speed",
+        "battery_soc",
+        "battery_voltage",
+        "battery_current",
+        "wheel_torque",
+        "wheel_output_speed",
+        "engine_fuel_rate",
+        "engine_torque",
+        "engine_torque_max",
+        "engine_speed",
+        "motor1_torque",
+        "motor1_torque_max",
+        "motor1_torque_min",
+        "motor2_torque",
+        "motor2_torque_max",
+        "motor2_torque_min",
+    )
+
     def __init__(self, plant: Plant, cycle, dt: float):
         self.p, self.cycle, self.dt = plant, cycle, dt
-        ix = plant.output_index
-        self.i = {
-            n: ix(n)
-            for n in (
-                "vehicle_speed",
-                "battery_soc",
-                "battery_voltage",
-                "battery_current",
-                "wheel_torque",
-                "wheel_output_speed",
-                "engine_fuel_rate",
-                "engine_torque",
-                "engine_torque_max",
-                "engine_speed",
-                "motor1_torque",
-                "motor2_torque",
-                "motor1_torque_max",
-                "motor1_torque_min",
-                "motor2_torque_max",
-                "motor2_torque_min",
-                "brake_torque",
-            )
-        }
+        self.i = {n: plant.output_index(n) for n in self.READS}
+        self._read = operator.itemgetter(*self.i.values())
         y = plant.outputs()
         self.soc0 = self.soc_min = self.soc_max = float(y[self.i["battery_soc"]])
         self.sq_err = self.n = 0.0
@@ -241,29 +241,45 @@ class Metrics:
         self.limit_excess = 0.0
 
     def update(self, t: float, y: list[float]) -> None:
-        i = self.i
+        (
+            v,
+            soc,
+            volts,
+            amps,
+            wheel_torque,
+            wheel_speed,
+            fuel,
+            te,
+            te_max,
+            we,
+            t1,
+            t1_max,
+            t1_min,
+            t2,
+            t2_max,
+            t2_min,
+        ) = self._read(y)
+        dt = self.dt
         if self.cycle is not None:
-            err = y[i["vehicle_speed"]] - self.cycle.speed(t)
+            err = v - self.cycle.speed(t)
             self.sq_err += err * err
             self.n += 1
-        soc = y[i["battery_soc"]]
-        self.soc_min, self.soc_max = min(self.soc_min, soc), max(self.soc_max, soc)
-        p_wheel = y[i["wheel_torque"]] * y[i["wheel_output_speed"]]
+        if soc < self.soc_min:
+            self.soc_min = soc
+        elif soc > self.soc_max:
+            self.soc_max = soc
+        p_wheel = wheel_torque * wheel_speed
         if p_wheel < 0.0:  # the vehicle is being braked: how much of it reaches the battery
-            self.e_braking -= p_wheel * self.dt
-            self.e_regen += max(-y[i["battery_voltage"]] * y[i["battery_current"]], 0.0) * self.dt
-        self.fuel += y[i["engine_fuel_rate"]] * self.dt
-        if y[i["engine_torque"]] > 0:
-            self.engine_time += self.dt
-        cranking = y[i["engine_speed"]] < 40.0  # the starter adds its torque
-        excess = max(
-            0.0 if cranking else y[i["engine_torque"]] - y[i["engine_torque_max"]],
-            y[i["motor1_torque"]] - y[i["motor1_torque_max"]],
-            y[i["motor1_torque_min"]] - y[i["motor1_torque"]],
-            y[i["motor2_torque"]] - y[i["motor2_torque_max"]],
-            y[i["motor2_torque_min"]] - y[i["motor2_torque"]],
-        )
-        self.limit_excess = max(self.limit_excess, excess)
+            self.e_braking -= p_wheel * dt
+            if amps < 0.0:
+                self.e_regen -= volts * amps * dt
+        self.fuel += fuel * dt
+        if te > 0:
+            self.engine_time += dt
+        engine = 0.0 if we < 40.0 else te - te_max  # below 40 rad/s the starter adds torque
+        excess = max(engine, t1 - t1_max, t1_min - t1, t2 - t2_max, t2_min - t2)
+        if excess > self.limit_excess:
+            self.limit_excess = excess
 
     def summary(self) -> dict:
         y = self.p.outputs()
