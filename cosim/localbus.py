@@ -25,12 +25,14 @@ class _Channel:
 
     def __init__(self):
         self.buses: list[LocalBus] = []
-        self.routes: dict[tuple[int, bool], list[LocalBus]] = {}
+        # the receivers of each ID: standard IDs keyed by the number, extended by (number, True)
+        self.routes: dict[int | tuple[int, bool], list[LocalBus]] = {}
 
-    def route(self, key: tuple[int, bool]) -> list[LocalBus]:
+    def route(self, arbitration_id: int, extended: bool) -> list[LocalBus]:
+        key = (arbitration_id, True) if extended else arbitration_id
         found = self.routes.get(key)
         if found is None:
-            probe = Message(arbitration_id=key[0], is_extended_id=key[1], check=False)
+            probe = Message(arbitration_id=arbitration_id, is_extended_id=extended, check=False)
             found = self.routes[key] = [b for b in self.buses if b._matches_filters(probe)]
         return found
 
@@ -62,7 +64,10 @@ class LocalBus(BusABC):
     def send(self, msg: Message, timeout: float | None = None) -> None:
         if self._is_shutdown:
             raise can.CanOperationError("rbs_local: the bus is shut down")
-        for bus in self._chan.route((msg.arbitration_id, msg.is_extended_id)):
+        route = self._chan.routes.get(msg.arbitration_id) if not msg.is_extended_id else None
+        if route is None:
+            route = self._chan.route(msg.arbitration_id, msg.is_extended_id)
+        for bus in route:
             if bus is not self or self._own:
                 bus._queue.append(msg)
 

@@ -198,8 +198,18 @@ class NodeRuntime:
         self.counts: Counter[str] = Counter()
         self.log = logging.getLogger(f"rbs.node.{node.name}")
         self._rx = frozenset(node.rx)
+        # standard frame ID -> (message, decoder into the value table, or None)
+        self._subscribed = {
+            db.codec(n).frame_id: (n, db.codec(n).decode_into if node.decode_frames else None)
+            for n in node.rx
+            if not db.codec(n).is_extended
+        }
         self._tx = [(db.codec(name), self._period(db.codec(name))) for name in node.tx]
         self._alive: dict[str, int] = {c.counter: 0 for c, _ in self._tx if c.counter}
+        self._plan = [
+            (period, c.name, c.frame_id, c.is_extended, c.encode, c.counter)
+            for c, period in self._tx
+        ]
         wants = node.wants_frames
         self._wants_frames = type(node).on_frame is not Node.on_frame if wants is None else wants
         self.rx_count = self.tx_count = 0
@@ -228,29 +238,38 @@ class NodeRuntime:
 
     def deliver(self, tick: int, frames: Sequence[can.Message]) -> None:
         """Takes in the frames of the previous tick (already in canonical order)."""
-        if self.hooks or self.node.decode_frames or self._wants_frames:
+        if self.hooks or self._wants_frames:
             self._deliver(tick, frames)
             return
-        # a passive listener that decodes nothing (the logger): keep the latest frames
-        self.inputs.tick = tick
+        # the common case, kept short: a standard frame of a message the node receives
+        inputs = self.inputs
+        inputs.tick = tick
         self.rx_count += len(frames)
-        standard, rx = self.db.by_standard_id, self._rx
-        last_tick, last_frame = self.inputs.last_tick, self.inputs.frames
+        subscribed, values = self._subscribed, inputs.values
+        last_tick, last_frame = inputs.last_tick, inputs.frames
         for frame in frames:
-            codec = standard.get(frame.arbitration_id)
+            entry = subscribed.get(frame.arbitration_id)
             if (
-                codec is None
+                entry is None
                 or frame.is_extended_id
                 or frame.is_remote_frame
                 or frame.is_error_frame
             ):
                 self.rx_count -= 1
                 self._deliver(tick, (frame,))  # the general path sorts these out
-            elif codec.name in rx:
-                last_tick[codec.name] = tick
-                last_frame[codec.name] = frame
+                continue
+            name, decode_into = entry
+            if decode_into is not None:
+                try:
+                    decode_into(frame.data, values)
+                except ValueError as exc:
+                    self._problem("malformed", frame, str(exc))
+                    continue
+            last_tick[name] = tick
+            last_frame[name] = frame
 
     def _deliver(self, tick: int, frames: Sequence[can.Message]) -> None:
+        """Every frame through the hooks, with every check and the node's on_frame."""
         inputs = self.inputs
         inputs.tick = tick
         standard, rx, hooks, decode = (
@@ -333,17 +352,16 @@ class NodeRuntime:
         out = self.node.step(t, self.inputs)
         sent = 0
         alive, send, hooks = self._alive, self.bus.send, self.hooks
-        for codec, period in self._tx:
+        for period, name, frame_id, extended, encode, counter in self._plan:
             if tick % period:
                 continue
-            values = out.get(codec.name)
+            values = out.get(name)
             if values is None:
                 continue
-            counter = codec.counter
             if counter:
                 values[counter] = alive[counter]
                 alive[counter] = (alive[counter] + 1) & 0xFF
-            frame = make_frame(t, codec.frame_id, codec.is_extended, codec.encode(values))
+            frame = make_frame(t, frame_id, extended, encode(values))
             if hooks:
                 sent += self._send(frame, run_hooks=True)
             else:
