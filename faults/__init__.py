@@ -1,1 +1,2 @@
-"""CAPL-like fault scripts for the faults of the paper's Table 2 (issue: fault injection)."""
+"""Fault injection: the CAPL-like fault-script API (`faults.script`), the six mechanisms
+(`faults.mechanisms`) and the faults F2-F17 of the paper's Table 2 (`faults.catalog`)."""
