@@ -29,7 +29,7 @@ import can
 import numpy as np
 
 from cosim import codec as codec_mod
-from cosim.errors import ConfigError
+from cosim.errors import ConfigError, SimulationError
 from cosim.files import atomic_write
 from cosim.lockstep import run_in_process
 from cosim.multiproc import Control, Scheduler
@@ -63,7 +63,17 @@ class BusSpec:
         extra: dict[str, Any] = {"preserve_timestamps": True} if self.interface == "virtual" else {}
         if filters is not None and self.interface in ("rbs_local", "socketcan"):
             extra["can_filters"] = filters
-        return can.Bus(interface=self.interface, channel=channel, **extra, **self.options)
+        try:
+            return can.Bus(interface=self.interface, channel=channel, **extra, **self.options)
+        except (OSError, can.CanError) as exc:
+            hint = (
+                " (no SocketCAN here? the README says how to create vcan0)"
+                if self.interface == "socketcan"
+                else ""
+            )
+            raise SimulationError(
+                f"cannot open the {self.interface} bus on {channel}: {exc}{hint}"
+            ) from None
 
 
 DEFAULT_CHANNEL = {

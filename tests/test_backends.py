@@ -130,3 +130,15 @@ def test_faults_give_the_same_bits_across_processes(tmp_path):
     assert same_signals(tmp_path / "local", tmp_path / "multi")
     truth = [pq.read_table(tmp_path / d / "truth.parquet") for d in ("local", "multi")]
     assert truth[0].equals(truth[1])
+
+
+@pytest.mark.skipif(_vcan0(), reason="this host has vcan0")
+def test_socketcan_without_can_is_one_clear_line(tmp_path):
+    out = subprocess.run(
+        rbs_cmd("run", "--duration", "1", "--bus", "socketcan", "--out", str(tmp_path)),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 2
+    assert out.stderr.count("\n") == 1 and "cannot open the socketcan bus on vcan0" in out.stderr
