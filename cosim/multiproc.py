@@ -19,7 +19,6 @@ answers ACK(k) on the other, so nodes never read each other's acknowledgements.
 from __future__ import annotations
 
 import json
-import logging
 import os
 import select
 import signal
@@ -38,8 +37,6 @@ from cosim.errors import SimulationError
 from cosim.files import atomic_write
 from cosim.lockstep import Pacer, canonical
 from cosim.node import Hook, Node, NodeContext, NodeRuntime
-
-log = logging.getLogger("rbs.multiproc")
 
 HELLO = 0xFFFFFFFF  # an ACK with this tick: a node is up and listening
 STOP = 1  # Sync_Flags bit: finish after this tick

@@ -214,7 +214,6 @@ class NodeRuntime:
         self._wants_frames = type(node).on_frame is not Node.on_frame if wants is None else wants
         self.rx_count = self.tx_count = 0
         self._outbox: list[can.Message] = []
-        self.sent_last_tick = 0
         for name in node.rx:
             db.codec(name)  # an unknown name fails here, naming it
 
@@ -373,7 +372,6 @@ class NodeRuntime:
             extra = sum(self._send(frame, run_hooks=False) for frame in outbox)
             self.tx_count += extra
             sent += extra
-        self.sent_last_tick = sent
         return sent
 
     def _send(self, frame: can.Message, run_hooks: bool) -> int:

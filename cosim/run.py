@@ -15,7 +15,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-import logging
 import platform
 import sys
 import time
@@ -35,8 +34,6 @@ from cosim.lockstep import run_in_process
 from cosim.multiproc import Control, Scheduler
 from cosim.node import Hook, Node, NodeContext, NodeRuntime, rx_filters
 from cosim.recorder import Recorder
-
-log = logging.getLogger("rbs.run")
 
 #: Backends that run every node in this process.
 IN_PROCESS = ("rbs_local", "virtual")

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import difflib
 import logging
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -206,7 +205,3 @@ def parse_values(text: str, where: str) -> dict[str, float]:
         except ValueError:
             raise ConfigError(f"{where}: '{item}' is not name=number") from None
     return values
-
-
-def plain(values: Mapping[str, float]) -> str:
-    return ",".join(f"{k}={v!r}" for k, v in values.items())
