@@ -99,14 +99,16 @@ class Recorder(Node):
         return {}
 
     def close(self, keep: bool = True) -> list[Path]:
-        """Stops the trace writers; renames the traces into place if ``keep``."""
+        """Stops the trace writers; renames the traces into place if ``keep``, else removes
+        them (a run that failed leaves no half-written trace)."""
         done = []
         for writer, part in self.writers:
             writer.stop()
-            final = part.with_suffix("")
             if keep:
-                os.replace(part, final)
-                done.append(final)
+                os.replace(part, part.with_suffix(""))
+                done.append(part.with_suffix(""))
+            else:
+                part.unlink(missing_ok=True)
         self.writers = []
         return done
 

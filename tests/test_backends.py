@@ -142,3 +142,21 @@ def test_socketcan_without_can_is_one_clear_line(tmp_path):
     )
     assert out.returncode == 2
     assert out.stderr.count("\n") == 1 and "cannot open the socketcan bus on vcan0" in out.stderr
+
+
+def test_an_interrupted_run_leaves_no_half_written_file(tmp_path):
+    proc = subprocess.Popen(
+        rbs_cmd("run", "profile1", "--trace", "--out", str(tmp_path)),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not list(tmp_path.glob("*.part")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err
+    assert json.loads((tmp_path / "manifest.json").read_text())["complete"] is False
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["faults.json", "manifest.json"]
