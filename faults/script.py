@@ -4,7 +4,9 @@ A fault script is a small class attached to one node, reacting to events as a CA
 test node does:
 
     on_start()                 the run begins
-    on_message(name, frame)    a message the node receives (by DBC name)
+    on_tick()                  every tick, before the node steps
+    on_message(name, frame)    a message the node receives (by DBC name): return it, a
+                               changed frame, or None to drop it
     on_timer()                 every ``timer`` seconds of virtual time, if set
     on_tx(name, frame)         a message the node sends: return it, a changed frame, or None
     output(frame)              send an extra frame now
