@@ -1,1 +1,2 @@
-"""Bus monitor and the paper's four diagnosis methods (issues: monitor, diagnosis)."""
+"""Fault detection and diagnosis: the bus monitor (`diagnosis.monitor`) with its learned
+message-rate thresholds (`diagnosis.thresholds`); the paper's diagnosis methods follow."""

@@ -93,6 +93,12 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
         help="print every frame candump-style, decoded, as the run goes",
     )
     p.add_argument(
+        "--monitor",
+        action="store_true",
+        help="run the bus monitor (message rates against thresholds learned from a "
+        "nominal run, alive counters, timeouts); alarms go to alarms.json",
+    )
+    p.add_argument(
         "--port",
         type=int,
         default=43113,
@@ -169,6 +175,13 @@ def _run(args: argparse.Namespace) -> int:
 
     bus = BusSpec(args.bus, args.channel)
     observers = [Dump(load(), args.channel or DEFAULT_CHANNEL[args.bus])] if args.dump else []
+    monitor = None
+    if args.monitor:
+        from diagnosis.monitor import BusMonitor
+        from diagnosis.thresholds import thresholds
+
+        monitor = BusMonitor(load(), thresholds(scenario))
+        observers.append(monitor)
     try:
         result = run(
             scenario,
@@ -188,6 +201,13 @@ def _run(args: argparse.Namespace) -> int:
         f"({scenario.duration / result.wall_time:.0f}x real time)"
     )
     print(summary_text(result.summary.get("plant", {})))
+    if monitor is not None:
+        print(f"  bus monitor: {len(monitor.alarms)} alarm(s)")
+        first: dict[tuple[str, str], object] = {}
+        for alarm in monitor.alarms:
+            first.setdefault((alarm.test, alarm.message), alarm)
+        for alarm in list(first.values())[:12]:
+            print(f"    first {alarm.line()}")
     print(f"wrote {out}")
     return 0
 

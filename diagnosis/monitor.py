@@ -1,0 +1,149 @@
+"""The bus monitor: a passive node that watches every message on the bus.
+
+Two of the paper's tests (Section III.B) and a freshness check:
+- message rate: the frames of each message counted in 1 s windows, against the lowest and
+  highest count seen in nominal runs (Th_low, Th_high), learned by the same monitor;
+- alive counter: each frame's counter must be the previous one plus one (modulo 256): a
+  jump says frames were lost, a repeat or a step back says old or repeated data (one alarm
+  a message a window);
+- timeout: a message silent for more than three of its cycles.
+
+Each alarm carries the time, the test and the message. (The residual test of eq. 26 comes
+with the nominal references of the data-set work.)
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+
+from cosim.codec import Database
+from cosim.files import atomic_write
+from cosim.node import Inputs, Node, NodeContext
+from cosim.recorder import CONTROL
+
+TIMEOUT_CYCLES = 3
+
+
+@dataclass(frozen=True)
+class Alarm:
+    """One detection: when, which test, which message, and what was seen."""
+
+    time: float
+    test: str  # rate_low | rate_high | counter | timeout
+    message: str
+    detail: str
+
+    def line(self) -> str:
+        return f"{self.time:9.2f} s  {self.test:<9} {self.message:<24} {self.detail}"
+
+
+class BusMonitor(Node):
+    """Counts, checks and raises alarms; with ``thresholds`` None it only learns them."""
+
+    name = "monitor"
+    decode_frames = False
+    wants_frames = True
+
+    def __init__(
+        self,
+        db: Database,
+        thresholds: Mapping[str, tuple[int, int]] | None = None,
+        window: float = 1.0,
+    ):
+        self.db = db
+        self.rx = tuple(c.name for c in db.codecs if c.name not in CONTROL)
+        self.thresholds = dict(thresholds) if thresholds is not None else None
+        self.window = window
+        self.alarms: list[Alarm] = []
+        self.seen: dict[str, list[int]] = {name: [] for name in self.rx}  # counts per window
+
+    def start(self, ctx: NodeContext) -> None:
+        self.dt = ctx.dt
+        self.per_window = round(self.window / ctx.dt)
+        self.out = ctx.options.get("out")
+        self.counts = dict.fromkeys(self.rx, 0)
+        self.counter: dict[str, int] = {}
+        self.silent: set[str] = set()
+        self.flagged: set[str] = set()
+
+    def on_frame(self, tick: int, frame: can.Message, values) -> None:
+        codec = self.db.by_id.get((frame.arbitration_id, frame.is_extended_id))
+        if codec is None or codec.name not in self.counts:
+            return
+        name = codec.name
+        self.counts[name] += 1
+        if codec.counter is None or len(frame.data) < codec.length:
+            return
+        counter = int(codec.decode(frame.data)[codec.counter])
+        last = self.counter.get(name)
+        self.counter[name] = counter
+        if (
+            last is not None
+            and counter != (last + 1) & 0xFF
+            and self.thresholds is not None
+            and name not in self.flagged
+        ):  # one counter alarm a message a window
+            self.flagged.add(name)
+            step = (counter - last) & 0xFF
+            what = (
+                "repeated"
+                if step == 0
+                else (f"{step - 1} missing" if step < 128 else f"{256 - step} back: old data")
+            )
+            self._alarm((tick - 1) * self.dt, "counter", name, f"{last} -> {counter} ({what})")
+
+    def step(self, t: float, rx: Inputs):
+        k = rx.tick
+        if k and k % self.per_window == 0:
+            self._close_window(t)
+        if self.thresholds is not None:
+            for name in self.rx:
+                cycle = self.db.by_name[name].cycle_time
+                if not cycle or not rx.received(name):
+                    continue
+                if rx.age(name) > TIMEOUT_CYCLES * cycle + 1e-9:
+                    if name not in self.silent:
+                        self.silent.add(name)
+                        self._alarm(t, "timeout", name, f"silent for {rx.age(name):.2f} s")
+                else:
+                    self.silent.discard(name)
+        return {}
+
+    def _close_window(self, t: float) -> None:
+        for name, n in self.counts.items():
+            if self.thresholds is None:
+                self.seen[name].append(n)
+            elif name in self.thresholds:
+                low, high = self.thresholds[name]
+                if n < low:
+                    self._alarm(t, "rate_low", name, f"{n} frames in {self.window:g} s < {low}")
+                elif n > high:
+                    self._alarm(t, "rate_high", name, f"{n} frames in {self.window:g} s > {high}")
+            self.counts[name] = 0
+        self.flagged.clear()
+
+    def _alarm(self, t: float, test: str, message: str, detail: str) -> None:
+        self.alarms.append(Alarm(round(t, 6), test, message, detail))
+
+    def learned(self) -> dict[str, tuple[int, int]]:
+        """Th_low and Th_high of every message that was on the bus, from the windows seen
+        (the first is left out: the bus starts in it)."""
+        return {
+            name: (min(c[1:]), max(c[1:]))
+            for name, c in self.seen.items()
+            if len(c) > 1 and max(c[1:]) > 0
+        }
+
+    def finish(self) -> dict:
+        if self.out is not None and self.thresholds is not None:
+            with atomic_write(Path(self.out) / "alarms.json") as f:
+                json.dump([a.__dict__ for a in self.alarms], f, indent=1)
+        first: dict[str, float] = {}
+        for a in self.alarms:
+            first.setdefault(a.test, a.time)
+        return {"alarms": len(self.alarms), "first_alarm": first}

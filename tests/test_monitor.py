@@ -1,0 +1,66 @@
+"""The bus monitor: message-rate thresholds learned from a nominal run, alive counters and
+timeouts; silent on nominal runs, alarming on the network faults."""
+
+import json
+
+import pytest
+
+from cosim.codec import load
+from diagnosis.monitor import BusMonitor
+from diagnosis.thresholds import thresholds
+from scenarios.run import run
+from scenarios.scenario import load_scenario
+
+DB = load()
+ONSET = 5.0
+
+
+@pytest.fixture(scope="module")
+def rates():
+    return thresholds(load_scenario("profile2"))
+
+
+def monitored(profile, faults, rates, tmp_path, duration=12.0):
+    monitor = BusMonitor(DB, rates)
+    run(
+        load_scenario(profile).replace(duration=duration, faults=faults),
+        tmp_path,
+        observers=[monitor],
+    )
+    return monitor
+
+
+def test_learned_thresholds_are_the_dbc_cycle_rates(rates):
+    for name, (low, high) in rates.items():
+        expected = round(1.0 / DB.codec(name).cycle_time)
+        assert low == high == expected, name
+
+
+@pytest.mark.parametrize("profile", ["profile1", "profile2"])
+def test_no_alarm_on_nominal_runs(profile, rates, tmp_path):
+    monitor = monitored(profile, [], rates, tmp_path, duration=60.0)
+    assert monitor.alarms == []
+    assert json.loads((tmp_path / "alarms.json").read_text()) == []
+
+
+@pytest.mark.parametrize(
+    "fault, test, message, within",
+    [
+        ("F9", "rate_low", "EngineParam_ECU", 1.0),
+        ("F9", "counter", "EngineParam_ECU", 1.0),
+        ("F10", "timeout", "EngineParam_ECU", 0.1),
+        ("F11", "timeout", "Motor2Param_ECU", 0.1),
+        ("F12", "rate_high", "BattParam_ECU", 1.0),
+        ("F15", "counter", "EngineParam_ECU", 0.05),
+        ("F16", "counter", "Motor1Param_ECU", 0.05),
+        ("F17", "counter", "Mechanical_BrkParam_ECU", 0.05),
+    ],
+)
+def test_network_faults_are_detected_soon_after_onset(
+    fault, test, message, within, rates, tmp_path
+):
+    monitor = monitored("profile2", [f"{fault}:onset={ONSET}"], rates, tmp_path)
+    hits = [a for a in monitor.alarms if a.test == test and a.message == message]
+    assert hits, [a.line() for a in monitor.alarms[:5]]
+    assert ONSET <= hits[0].time <= ONSET + within
+    assert all(a.time >= ONSET for a in monitor.alarms)  # nothing before the fault
