@@ -54,10 +54,12 @@ class BusMonitor(Node):
         db: Database,
         thresholds: Mapping[str, tuple[int, int]] | None = None,
         window: float = 1.0,
+        tolerance: float = 0.0,
     ):
         self.db = db
         self.rx = tuple(c.name for c in db.codecs if c.name not in CONTROL)
         self.thresholds = dict(thresholds) if thresholds is not None else None
+        self.tolerance = tolerance  # a share of slack on the thresholds (wall-clock windows)
         self.window = window
         self.alarms: list[Alarm] = []
         self.seen: dict[str, list[int]] = {name: [] for name in self.rx}  # counts per window
@@ -120,10 +122,11 @@ class BusMonitor(Node):
                 self.seen[name].append(n)
             elif name in self.thresholds:
                 low, high = self.thresholds[name]
+                low, high = low * (1 - self.tolerance), high * (1 + self.tolerance)
                 if n < low:
-                    self._alarm(t, "rate_low", name, f"{n} frames in {self.window:g} s < {low}")
+                    self._alarm(t, "rate_low", name, f"{n} frames in {self.window:g} s < {low:g}")
                 elif n > high:
-                    self._alarm(t, "rate_high", name, f"{n} frames in {self.window:g} s > {high}")
+                    self._alarm(t, "rate_high", name, f"{n} frames in {self.window:g} s > {high:g}")
             self.counts[name] = 0
         self.flagged.clear()
 
@@ -147,3 +150,44 @@ class BusMonitor(Node):
         for a in self.alarms:
             first.setdefault(a.test, a.time)
         return {"alarms": len(self.alarms), "first_alarm": first}
+
+
+def watch(
+    bus: can.BusABC,
+    monitor: BusMonitor,
+    dt: float = 0.01,
+    speed: float = 1.0,
+    duration: float | None = None,
+    out=None,
+) -> None:
+    """Runs ``monitor`` on a live bus by the wall clock, from the bus's first frame
+    (``speed`` simulated seconds per second, as the run's --realtime), printing each alarm as
+    it is raised; the monitor should allow some ``tolerance`` for the clock's jitter."""
+    import sys
+    import time
+
+    out = out or sys.stdout
+    inputs = Inputs(dt)
+    monitor.start(NodeContext(dt=dt, seed=0))
+    begun = time.monotonic()
+    frame = None
+    while frame is None:  # the clock starts with the bus
+        if duration is not None and time.monotonic() - begun > duration:
+            return
+        frame = bus.recv(timeout=0.5)
+    start, tick, shown = time.monotonic(), 0, 0
+    while duration is None or time.monotonic() - begun < duration:
+        now_tick = int((time.monotonic() - start) * speed / dt)
+        while tick <= now_tick:
+            inputs.tick = tick
+            monitor.step(tick * dt, inputs)
+            tick += 1
+        if frame is not None:
+            codec = monitor.db.by_id.get((frame.arbitration_id, frame.is_extended_id))
+            if codec is not None and codec.name in monitor.counts:
+                inputs.last_tick[codec.name] = tick
+                monitor.on_frame(tick, frame, None)
+        for alarm in monitor.alarms[shown:]:
+            print(alarm.line(), file=out, flush=True)
+        shown = len(monitor.alarms)
+        frame = bus.recv(timeout=dt / speed)

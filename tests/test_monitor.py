@@ -64,3 +64,50 @@ def test_network_faults_are_detected_soon_after_onset(
     assert hits, [a.line() for a in monitor.alarms[:5]]
     assert ONSET <= hits[0].time <= ONSET + within
     assert all(a.time >= ONSET for a in monitor.alarms)  # nothing before the fault
+
+
+def test_rbs_monitor_on_a_live_bus_prints_alarms_as_they_happen(tmp_path):
+    import subprocess
+
+    from support import rbs_cmd
+
+    from cosim.multiproc import free_ports
+
+    port = str(free_ports(1)[0])
+    run_ = subprocess.Popen(
+        rbs_cmd(
+            "run",
+            "profile2",
+            "--duration",
+            "8",
+            "--bus",
+            "udp_multicast",
+            "--realtime",
+            "1",
+            "--fault",
+            "F12:onset=3",
+            "--port",
+            port,
+            "--out",
+            str(tmp_path),
+        ),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        out = subprocess.run(
+            rbs_cmd("monitor", "--port", port, "--duration", "12"),
+            capture_output=True,
+            text=True,
+            timeout=90,
+        )
+    finally:
+        run_.kill()
+        run_.wait()
+    lines = out.stdout.splitlines()
+    assert out.returncode == 0
+    alarms = [line.split() for line in lines if " s " in line]
+    first = next(a for a in alarms if a[2] == "rate_high")
+    assert first[3] == "BattParam_ECU" and 3.0 <= float(first[0]) <= 5.0
+    before = [a for a in alarms if float(a[0]) < 3.0]
+    assert before == []  # nothing before the fault

@@ -1,0 +1,65 @@
+"""``rbs monitor``: the bus monitor on a running multi-process or vcan bus."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_monitor_command(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "monitor",
+        help="watch a running bus and print the bus monitor's alarms as they happen",
+        description="Join a running bus (udp_multicast or socketcan) and run the bus monitor "
+        "on it: message rates in 1 s windows against thresholds learned from a nominal run, "
+        "alive counters, timeouts. Each alarm is printed as it is raised. Give the run's "
+        "--realtime factor as --speed so that windows are in simulated time.",
+    )
+    p.add_argument(
+        "--bus",
+        choices=("udp_multicast", "socketcan"),
+        default="udp_multicast",
+        help="the interface of the running bus (default: udp_multicast)",
+    )
+    p.add_argument("--channel", help="channel (default: 239.74.163.2 or vcan0)")
+    p.add_argument("--port", type=int, default=43113, help="udp_multicast port (default: 43113)")
+    p.add_argument(
+        "--speed", type=float, default=1.0, help="the run's real-time factor (default: 1)"
+    )
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument(
+        "--tolerance",
+        type=float,
+        default=0.1,
+        help="slack on the rate thresholds for wall-clock windows (default: 0.1)",
+    )
+    p.add_argument(
+        "--scenario",
+        default="profile1",
+        help="the scenario whose nominal run gives the thresholds (default: profile1)",
+    )
+    p.set_defaults(func=_monitor)
+
+
+def _monitor(args: argparse.Namespace) -> int:
+    from cosim.codec import load
+    from cosim.errors import ConfigError
+    from cosim.run import DEFAULT_CHANNEL, BusSpec
+    from diagnosis.monitor import BusMonitor, watch
+    from diagnosis.thresholds import thresholds
+    from scenarios.scenario import load_scenario
+
+    if not args.speed > 0:
+        raise ConfigError(f"--speed must be positive, got {args.speed}")
+    scenario = load_scenario(args.scenario)
+    monitor = BusMonitor(load(), thresholds(scenario), tolerance=args.tolerance)
+    channel = args.channel or DEFAULT_CHANNEL[args.bus]
+    options = {"port": args.port} if args.bus == "udp_multicast" else {}
+    bus = BusSpec(args.bus, channel, options).open()
+    try:
+        watch(bus, monitor, scenario.dt, args.speed, args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        bus.shutdown()
+    print(f"{len(monitor.alarms)} alarm(s)")
+    return 0
