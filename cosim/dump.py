@@ -16,6 +16,7 @@ from collections.abc import Mapping
 import can
 
 from cosim.codec import Database, load
+from cosim.live import add_live_bus_arguments, open_live_bus
 from cosim.node import Node
 from cosim.recorder import CONTROL
 
@@ -65,14 +66,7 @@ def add_dump_command(sub: argparse._SubParsersAction) -> None:
         "timestamps), followed by its message and signals decoded by dbc/rbs.dbc. For a run "
         "on one process use `rbs run --dump` instead.",
     )
-    p.add_argument(
-        "--bus",
-        choices=("udp_multicast", "socketcan"),
-        default="udp_multicast",
-        help="the interface of the running bus (default: udp_multicast)",
-    )
-    p.add_argument("--channel", help="channel (default: 239.74.163.2 or vcan0)")
-    p.add_argument("--port", type=int, default=43113, help="udp_multicast port (default: 43113)")
+    add_live_bus_arguments(p)
     p.add_argument("--count", type=int, help="stop after this many frames")
     p.add_argument(
         "--timeout",
@@ -86,12 +80,8 @@ def add_dump_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _dump(args: argparse.Namespace) -> int:
-    from cosim.run import DEFAULT_CHANNEL, BusSpec
-
-    channel = args.channel or DEFAULT_CHANNEL[args.bus]
-    options = {"port": args.port} if args.bus == "udp_multicast" else {}
     db = load()
-    bus = BusSpec(args.bus, channel, options).open()
+    bus, channel = open_live_bus(args)
     seen = 0
     try:
         last = time.monotonic()

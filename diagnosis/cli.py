@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from cosim.live import add_live_bus_arguments
+
 
 def add_monitor_command(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -14,14 +16,7 @@ def add_monitor_command(sub: argparse._SubParsersAction) -> None:
         "alive counters, timeouts. Each alarm is printed as it is raised. Give the run's "
         "--realtime factor as --speed so that windows are in simulated time.",
     )
-    p.add_argument(
-        "--bus",
-        choices=("udp_multicast", "socketcan"),
-        default="udp_multicast",
-        help="the interface of the running bus (default: udp_multicast)",
-    )
-    p.add_argument("--channel", help="channel (default: 239.74.163.2 or vcan0)")
-    p.add_argument("--port", type=int, default=43113, help="udp_multicast port (default: 43113)")
+    add_live_bus_arguments(p)
     p.add_argument(
         "--speed", type=float, default=1.0, help="the run's real-time factor (default: 1)"
     )
@@ -43,7 +38,7 @@ def add_monitor_command(sub: argparse._SubParsersAction) -> None:
 def _monitor(args: argparse.Namespace) -> int:
     from cosim.codec import load
     from cosim.errors import ConfigError
-    from cosim.run import DEFAULT_CHANNEL, BusSpec
+    from cosim.live import open_live_bus
     from diagnosis.monitor import BusMonitor, watch
     from diagnosis.thresholds import thresholds
     from scenarios.scenario import load_scenario
@@ -52,9 +47,7 @@ def _monitor(args: argparse.Namespace) -> int:
         raise ConfigError(f"--speed must be positive, got {args.speed}")
     scenario = load_scenario(args.scenario)
     monitor = BusMonitor(load(), thresholds(scenario), tolerance=args.tolerance)
-    channel = args.channel or DEFAULT_CHANNEL[args.bus]
-    options = {"port": args.port} if args.bus == "udp_multicast" else {}
-    bus = BusSpec(args.bus, channel, options).open()
+    bus, _ = open_live_bus(args)
     try:
         watch(bus, monitor, scenario.dt, args.speed, args.duration)
     except KeyboardInterrupt:

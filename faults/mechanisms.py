@@ -10,6 +10,7 @@ from typing import ClassVar
 import can
 
 from cosim.errors import ConfigError
+from cosim.node import make_frame
 from faults.script import FaultScript, Param
 
 
@@ -168,10 +169,4 @@ class Stale(_MessageFault):
         if not self.active() or past[0].timestamp > frame.timestamp - self.values["age"] + 1e-9:
             return frame
         old = past[0]
-        return can.Message(
-            timestamp=frame.timestamp,
-            arbitration_id=old.arbitration_id,
-            is_extended_id=old.is_extended_id,
-            data=old.data,
-            check=False,
-        )
+        return make_frame(frame.timestamp, old.arbitration_id, old.is_extended_id, old.data)
