@@ -2,40 +2,13 @@
 
 import subprocess
 
-from support import rbs_cmd
-
-from cosim.multiproc import free_ports
+from support import beside_live_run, rbs_cmd
 
 
 def test_rbs_dump_prints_decoded_live_frames(tmp_path):
-    port = free_ports(1)[0]
-    run = subprocess.Popen(
-        rbs_cmd(
-            "run",
-            "profile1",
-            "--duration",
-            "30",
-            "--bus",
-            "udp_multicast",
-            "--port",
-            str(port),
-            "--out",
-            str(tmp_path),
-        ),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
+    dump = beside_live_run(
+        ["profile1", "--duration", "30"], ["dump", "--count", "200", "--timeout", "60"], tmp_path
     )
-    try:
-        dump = subprocess.run(
-            rbs_cmd("dump", "--port", str(port), "--count", "200", "--timeout", "60"),
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
-    finally:
-        run.kill()
-        run.wait()
     lines = dump.stdout.splitlines()
     assert dump.returncode == 0 and len(lines) == 200
     assert any("Wheel_Sensors Wheel_Output_Speed=" in line and "m/s" in line for line in lines)

@@ -67,43 +67,14 @@ def test_network_faults_are_detected_soon_after_onset(
 
 
 def test_rbs_monitor_on_a_live_bus_prints_alarms_as_they_happen(tmp_path):
-    import subprocess
+    from support import beside_live_run
 
-    from support import rbs_cmd
-
-    from cosim.multiproc import free_ports
-
-    port = str(free_ports(1)[0])
-    run_ = subprocess.Popen(
-        rbs_cmd(
-            "run",
-            "profile2",
-            "--duration",
-            "8",
-            "--bus",
-            "udp_multicast",
-            "--realtime",
-            "1",
-            "--fault",
-            "F12:onset=3",
-            "--port",
-            port,
-            "--out",
-            str(tmp_path),
-        ),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+    out = beside_live_run(
+        ["profile2", "--duration", "8", "--realtime", "1", "--fault", "F12:onset=3"],
+        ["monitor", "--duration", "12"],
+        tmp_path,
+        timeout=90,
     )
-    try:
-        out = subprocess.run(
-            rbs_cmd("monitor", "--port", port, "--duration", "12"),
-            capture_output=True,
-            text=True,
-            timeout=90,
-        )
-    finally:
-        run_.kill()
-        run_.wait()
     lines = out.stdout.splitlines()
     assert out.returncode == 0
     alarms = [line.split() for line in lines if " s " in line]
