@@ -79,36 +79,52 @@ class _Outcomes:
     the passed tests' penalty of each fault, and the failed tests as a list of entries."""
 
     def __init__(self, m: Model, obs: np.ndarray):
+        from scipy import sparse
+
         self.shape = obs.shape
         passed = (obs == 0).astype(float)
         self.w_pass = np.matmul(m.A, passed)  # patterns x faults x epochs
         self.c_pass = (m.c[:, None] * passed).sum(axis=(1, 2))
         self.p, self.j, self.e = np.nonzero(obs == 1)
         self.A_f = m.A[:, self.j].T  # failed entries x faults
-        self.At = np.ascontiguousarray(m.A.T)
         self.c_f = m.c[self.j]
+        n, _, epochs = obs.shape
+        cells = self.p * epochs + self.e  # the (pattern, epoch) of each failed entry
+        ones = np.ones(len(cells))
+        self.to_cells = sparse.csr_matrix(
+            (ones, (cells, np.arange(len(cells)))), (n * epochs, len(cells))
+        )
+
+    def spread(self, values: np.ndarray) -> np.ndarray:
+        """(patterns, faults, epochs): sum over the failed entries of each (pattern, epoch) of
+        ``values`` (failed entries x faults)."""
+        n, _, epochs = self.shape
+        out = np.asarray(self.to_cells @ values).reshape(n, epochs, -1)
+        return out.transpose(0, 2, 1)
 
     def per_pattern(self, values: np.ndarray) -> np.ndarray:
         return np.bincount(self.p, weights=values, minlength=self.shape[0])
 
     def u_failed(self, x: np.ndarray) -> np.ndarray:
         """u_j(e) = ln P(test j passes) at every failed entry, under trajectories ``x``."""
-        u = np.matmul(self.At, x.astype(np.float64))  # patterns x tests x epochs, less c
-        return self.c_f + u[self.p, self.j, self.e]
+        return self.c_f + np.einsum("nf,nf->n", self.A_f, x[self.p, :, self.e])
 
     def objective(self, m: Model, x: np.ndarray, u_f: np.ndarray | None = None) -> np.ndarray:
         """`primal` of each pattern under trajectories ``x`` (patterns, faults, epochs);
         ``u_f``, `u_failed` of ``x``, if known."""
         u_f = self.u_failed(x) if u_f is None else u_f
-        prior = np.where(x[..., 0], m.log_pi, m.log_1pi).sum(axis=-1)
-        a, b = x[..., :-1], x[..., 1:]
-        pa, p1a = m.log_pa[:, None], m.log_1pa[:, None]
-        pv, p1v = m.log_pv[:, None], m.log_1pv[:, None]
-        trans = np.where(a == 0, np.where(b == 0, p1a, pa), np.where(b == 0, pv, p1v))
         passed = self.c_pass + (x * self.w_pass).sum(axis=(1, 2))
-        return (
-            prior + trans.sum(axis=(1, 2)) + passed + self.per_pattern(_log_fail(self.u_failed(x)))
-        )
+        return chain(m, x).sum(axis=1) + passed + self.per_pattern(_log_fail(u_f))
+
+
+def chain(m: Model, x: np.ndarray) -> np.ndarray:
+    """ln P of each fault's trajectory (..., faults, epochs) under its Markov chain."""
+    prior = np.where(x[..., 0], m.log_pi, m.log_1pi)
+    a, b = x[..., :-1], x[..., 1:]
+    pa, p1a = m.log_pa[:, None], m.log_1pa[:, None]
+    pv, p1v = m.log_pv[:, None], m.log_1pv[:, None]
+    trans = np.where(a == 0, np.where(b == 0, p1a, pa), np.where(b == 0, pv, p1v))
+    return prior + trans.sum(axis=-1)
 
 
 def primal(m: Model, obs: np.ndarray, x: np.ndarray) -> float:
@@ -140,20 +156,19 @@ def solve_many(m: Model, obs: np.ndarray, max_iter: int = 100, eps: float = 1e-3
     o = _Outcomes(m, obs)
     zmin = (m.c + np.minimum(m.A, 0).sum(axis=0))[o.j]
     zmax = (m.c + np.maximum(m.A, 0).sum(axis=0))[o.j]
-    lam = np.ones(len(o.p))  # a multiplier for every failed entry
-    spread = np.zeros(obs.shape)
     count = len(obs)
     best_x = np.zeros(o.w_pass.shape, dtype=np.int8)
     best_j, q_min = np.full(count, -np.inf), np.full(count, np.inf)
+    lam = np.ones(len(o.p))  # a multiplier for every failed entry
     alpha, stall = np.ones(count), np.zeros(count, int)
     moving, iters = np.ones(count, bool), np.zeros(count, int)
     for _ in range(max_iter):
-        spread[o.p, o.j, o.e] = lam
-        values, x = viterbi(m, o.w_pass - np.matmul(m.A, spread))
+        values, x = viterbi(m, o.w_pass - o.spread(o.A_f * lam[:, None]))
         z = np.clip(np.log(np.maximum(lam, 1e-300) / (1 + lam)), zmin, zmax)
         q = values.sum(axis=1) + o.c_pass + o.per_pattern(_log_fail(z) + lam * (z - o.c_f))
         u_f = o.u_failed(x)
-        j = o.objective(m, x, u_f)
+        # the primal of x from the Viterbi values: they hold its chain and w . x
+        j = values.sum(axis=1) + o.c_pass + o.per_pattern(lam * (u_f - o.c_f) + _log_fail(u_f))
         better = moving & (j > best_j)
         best_j[better], best_x[better] = j[better], x[better]
         lower = moving & (q < q_min - 1e-12)
@@ -185,19 +200,21 @@ def _polish(m: Model, o: _Outcomes, x: np.ndarray, j: np.ndarray) -> tuple[np.nd
         improved = False
         for i in range(x.shape[1]):
             a = o.A_f[:, i]
-            rest = u - a * x[o.p, i, o.e]
+            old = x[o.p, i, o.e]
+            rest = u - a * old
             diff = _log_fail(rest + a) - _log_fail(rest)
             gain = o.w_pass[:, i] + np.bincount(cell, diff, count * epochs).reshape(count, epochs)
-            _, xi = viterbi(_one(m, i), gain[:, None, :])
-            trial = x.copy()
-            trial[:, i] = xi[:, 0]
-            u_trial = rest + a * trial[o.p, i, o.e]
-            jt = o.objective(m, trial, u_trial)
-            up = jt > j + 1e-9
+            one = _one(m, i)
+            best, xi = viterbi(one, gain[:, None, :])
+            # the objective moves by the best chain value of fault i less its current one
+            now = chain(one, x[:, i : i + 1])[:, 0] + (gain * x[:, i]).sum(axis=1)
+            up = best[:, 0] > now + 1e-9
             if up.any():
-                x[up], j[up], improved = trial[up], jt[up], True
+                x[up, i] = xi[up, 0]
+                j[up] += best[up, 0] - now[up]
                 keep = up[o.p]
-                u[keep] = u_trial[keep]
+                u[keep] = rest[keep] + a[keep] * x[o.p[keep], i, o.e[keep]]
+                improved = True
         if not improved:
             break
     return x, j

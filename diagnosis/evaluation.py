@@ -50,7 +50,7 @@ def methods(layout) -> dict[str, object]:
     from diagnosis.dmfd import DMFDClassifier
     from diagnosis.features import COUNTERS, RATES, Select, Wavelet, Windowed
     from diagnosis.mpls import MPLS
-    from diagnosis.outcomes import Signature
+    from diagnosis.outcomes import Coupling, Signature
 
     def unfolded():
         return Windowed(layout=layout)
@@ -89,7 +89,13 @@ def methods(layout) -> dict[str, object]:
             GridSearchCV(make_pipeline(MPLS(), svm()), {"mpls__n_components": [4, 8, 12]}, cv=3),
         ),
         "Signature + SVM": make_pipeline(
-            FeatureUnion([("epochs", Signature(layout)), ("run", Signature(layout, epoch=RUN))]),
+            FeatureUnion(
+                [
+                    ("epochs", Signature(layout)),
+                    ("run", Signature(layout, epoch=RUN)),
+                    ("coupling", Coupling(layout)),
+                ]
+            ),
             StandardScaler(),
             SVC(C=100, kernel="linear"),
         ),

@@ -2,8 +2,9 @@
 
 A pattern is what the data set holds of one noisy copy of a run: the residuals of the 25
 signals (samples at 0.1 s), the bus monitor's message counts and alive-counter alarms in 1 s
-windows, and the nominal reference of its drive cycle. scikit-learn estimators take a 2-D
-array, so a pattern is one row: its blocks raveled one after another, as ``layout`` says,
+windows, the nominal reference of its drive cycle and the reference vehicle's acceleration.
+scikit-learn estimators take a 2-D array, so a pattern is one row: its blocks raveled one
+after another, as ``layout`` says,
 ``((name, series, length), ...)``. Every estimator here takes ``layout`` as a parameter;
 with ``layout=None`` a row is a single block of residuals, one series long, which is how
 generic arrays (and scikit-learn's own estimator checks) are read.
@@ -18,13 +19,22 @@ from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 RESIDUALS, RATES, COUNTERS, REFERENCE = "residuals", "rates", "counters", "reference"
+ACCELERATION = "acceleration"
+SPEED = "Vehicle_Speed"  # the signal whose reference gives the drive cycle's acceleration
+PERIOD = 0.1  # s, the residuals' sample period
 
 
 def layout_of(ds) -> tuple[tuple[str, int, int], ...]:
     """The layout of a data set's pattern rows."""
     _, j, k = ds.X.shape
     _, m, w = ds.rates.shape
-    return ((RESIDUALS, j, k), (RATES, m, w), (COUNTERS, m, w), (REFERENCE, j, k))
+    out = ((RESIDUALS, j, k), (RATES, m, w), (COUNTERS, m, w), (REFERENCE, j, k))
+    return out + ((ACCELERATION, 1, k),) if SPEED in ds.signals else out
+
+
+def acceleration(ref: np.ndarray, signals) -> np.ndarray:
+    """The reference vehicle's acceleration (m/s^2) from references (..., samples, signals)."""
+    return np.gradient(ref[..., list(signals).index(SPEED)], PERIOD, axis=-1)
 
 
 def rows(parts: dict[str, np.ndarray], layout) -> np.ndarray:
@@ -37,12 +47,15 @@ def rows(parts: dict[str, np.ndarray], layout) -> np.ndarray:
 def pattern_matrix(ds, index=None) -> np.ndarray:
     """The data set's patterns (all, or those of ``index``) as rows, float32."""
     index = np.arange(len(ds)) if index is None else np.asarray(index)
+    ref = ds.reference[ds.profile[index]]
     parts = {
         RESIDUALS: ds.X[index],
         RATES: ds.rates[index],
         COUNTERS: ds.counters[index],
-        REFERENCE: ds.reference[ds.profile[index]].transpose(0, 2, 1),
+        REFERENCE: ref.transpose(0, 2, 1),
     }
+    if SPEED in ds.signals:
+        parts[ACCELERATION] = acceleration(ref, ds.signals)[:, None, :]
     return rows(parts, layout_of(ds))
 
 
@@ -116,7 +129,7 @@ class Windowed(PatternTransform):
     """Every series averaged over windows of ``seconds``, the residuals first divided by their
     sensor noise scale (from the pattern's reference; see `diagnosis.residuals`): the noise of
     one residual sample is about 8 % of the signal, so a 10 % sensor bias stands out only
-    once many samples are averaged. Unfolded as MPLS takes it; the reference block is dropped.
+    once many samples are averaged. Unfolded as MPLS takes it; the reference blocks are dropped.
     """
 
     def __init__(self, seconds=10.0, normalise=True, layout=None):
@@ -130,9 +143,9 @@ class Windowed(PatternTransform):
         b = blocks(X, self.layout)
         out = []
         for name, series in b.items():
-            if name == REFERENCE:
+            if name in (REFERENCE, ACCELERATION):
                 continue
-            step = 1.0 if name in (RATES, COUNTERS) else 0.1  # s a value
+            step = 1.0 if name in (RATES, COUNTERS) else PERIOD  # s a value
             if name == RESIDUALS and self.normalise and REFERENCE in b:
                 series = series / noise_scale(b[REFERENCE], axis=2)
             w = max(1, min(series.shape[2], round(self.seconds / step)))

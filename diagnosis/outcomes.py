@@ -20,11 +20,19 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.multiclass import unique_labels
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from diagnosis.features import COUNTERS, RATES, REFERENCE, RESIDUALS, PatternTransform, blocks
+from diagnosis.features import (
+    ACCELERATION,
+    COUNTERS,
+    PERIOD,
+    RATES,
+    REFERENCE,
+    RESIDUALS,
+    PatternTransform,
+    blocks,
+)
 from diagnosis.residuals import noise_variance
 
 EPOCH = 50.0  # s
-PERIOD = 0.1  # s, the residuals' sample period
 
 
 def statistics(X, layout, epoch: float = EPOCH) -> tuple[np.ndarray, list[str]]:
@@ -127,6 +135,40 @@ class Signature(PatternTransform):
     def _rows(self, X):
         s, _ = statistics(X, self.layout, self.epoch)
         return np.median(s, axis=2)
+
+
+def coupling(X, layout) -> np.ndarray:
+    """(patterns, signals): how much of each residual moves with the reference vehicle's
+    acceleration a, as a z score: the noise-weighted least-squares slope of r on a over the
+    run, divided by its standard error (w = 1 / the sensor noise variance),
+
+        z = sum(w r a) / sqrt(sum(w a^2)),
+
+    about N(0, 1) for a nominal residual on any drive cycle (a little less: the noise scale's
+    floor), and large for a fault that changes the vehicle's dynamics: a heavier wheel needs
+    more torque while the car speeds up and gives more back while it slows down, a bias that
+    no one time window shows but the whole run does. Zeros without an acceleration block."""
+    b = blocks(np.asarray(X), layout)
+    r = b[RESIDUALS]
+    if ACCELERATION not in b or REFERENCE not in b:
+        return np.zeros(r.shape[:2])
+    a = b[ACCELERATION].astype(np.float64)
+    w = 1.0 / noise_variance(b[REFERENCE].astype(np.float64), axis=2)
+    num = np.einsum("njk,nk->nj", w * r, a[:, 0])
+    den = np.sqrt(np.einsum("njk,nk->nj", w, a[:, 0] ** 2))
+    return np.where(den > 0, num / np.maximum(den, 1e-300), 0.0)
+
+
+class Coupling(PatternTransform):
+    """`coupling` of every signal's residual to the acceleration, compressed by asinh: linear
+    for the z of nominal noise, logarithmic for the hundreds a strong fault gives, so that a
+    scaler over all classes keeps the few units that tell a weak fault from nominal."""
+
+    def __init__(self, layout=None):
+        self.layout = layout
+
+    def _rows(self, X):
+        return np.arcsinh(coupling(X, self.layout))
 
 
 class TestClassifier(ClassifierMixin, BaseEstimator):

@@ -40,12 +40,22 @@ def save_model(ds, methods, path: Path) -> str:
 
 def pattern(run: Path, layout, signals, messages) -> np.ndarray:
     """A run folder as one pattern row: its signals minus the nominal reference of its
-    scenario, its message counts (the bus monitor's rates.parquet), and the reference. A run
+    scenario, its message counts (the bus monitor's rates.parquet), the reference and its
+    acceleration. A run
     whose loop had no sensor noise gets one noise copy, as the data set's patterns do; the
     alive-counter alarms come from its alarms.json."""
     import pyarrow.parquet as pq
 
-    from diagnosis.features import COUNTERS, RATES, REFERENCE, RESIDUALS, rows
+    from diagnosis.features import (
+        ACCELERATION,
+        COUNTERS,
+        RATES,
+        REFERENCE,
+        RESIDUALS,
+        SPEED,
+        acceleration,
+        rows,
+    )
     from diagnosis.monitor import counter_alarms
     from diagnosis.residuals import noise_copy
     from scenarios.references import reference
@@ -85,6 +95,8 @@ def pattern(run: Path, layout, signals, messages) -> np.ndarray:
         COUNTERS: counter_alarms(alarms, messages, w),
         REFERENCE: ref.T,
     }
+    if SPEED in signals:
+        parts[ACCELERATION] = acceleration(ref, signals)[None]
     return rows({name: part[None] for name, part in parts.items()}, layout)
 
 

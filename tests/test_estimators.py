@@ -4,11 +4,13 @@ from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from diagnosis.dmatrix import DMatrixClassifier
 from diagnosis.dmfd import DMFDClassifier
-from diagnosis.features import Select, Wavelet
+from diagnosis.features import Select, Wavelet, Windowed
 from diagnosis.mpls import MPLS
-from diagnosis.outcomes import Signature
+from diagnosis.outcomes import Coupling, Signature
 
 ESTIMATORS = [
+    Coupling(),
+    Windowed(),
     MPLS(n_components=2),
     Select(),
     Wavelet(level=2),

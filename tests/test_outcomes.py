@@ -1,0 +1,69 @@
+"""The acceleration coupling statistic: about N(0, 1) on nominal noise whatever the drive
+cycle, proportional to a residual that moves with the acceleration, and positive on the motor
+torque demand of a run whose wheels are heavier than built (F8)."""
+
+import numpy as np
+import pytest
+
+from cosim.codec import load
+from diagnosis.features import ACCELERATION, REFERENCE, RESIDUALS, acceleration, rows
+from diagnosis.outcomes import Coupling, coupling
+from diagnosis.residuals import noise_copy
+from scenarios.references import reference
+from scenarios.run import run
+from scenarios.scenario import load_scenario
+
+NAMES = [name for _, name, _ in load().monitored_signals()]
+
+
+def patterns(ref: np.ndarray, residuals: np.ndarray) -> tuple[np.ndarray, tuple]:
+    """Pattern rows of residuals (patterns, samples, signals) on one reference."""
+    n, k, j = residuals.shape
+    layout = ((RESIDUALS, j, k), (REFERENCE, j, k), (ACCELERATION, 1, k))
+    parts = {
+        RESIDUALS: residuals.transpose(0, 2, 1),
+        REFERENCE: np.repeat(ref.T[None], n, axis=0),
+        ACCELERATION: np.repeat(acceleration(ref, NAMES)[None, None], n, axis=0),
+    }
+    return rows(parts, layout), layout
+
+
+@pytest.fixture(scope="module")
+def short():
+    return load_scenario("profile2").replace(duration=200.0)
+
+
+def test_nominal_noise_has_a_unit_scale_coupling_and_a_moving_residual_a_large_one(short):
+    ref = reference(short)
+    rng = np.random.default_rng(3)
+    noise = np.stack([noise_copy(ref, rng) - ref for _ in range(60)])
+    z = coupling(*patterns(ref, noise))
+    assert np.abs(z.mean(axis=0)).max() < 0.5
+    sd = z.std(axis=0)  # below 1 where the noise floor is above the noise (signals near 0)
+    assert np.median(sd) > 0.2 and sd.max() <= 1.2
+    # a residual that follows the acceleration: z grows with the coupling, with its sign
+    a = acceleration(ref, NAMES)
+    j = NAMES.index("Motor2_Torque_Demand")
+    moved = []
+    for beta in (-2.0, 2.0, 4.0):
+        r = noise[:10].copy()
+        r[:, :, j] += beta * a[None, :]
+        moved.append(coupling(*patterns(ref, r))[:, j].mean())
+    assert moved[0] < -3 and 3 < moved[1] < moved[2]
+    assert moved[2] == pytest.approx(2 * moved[1], rel=0.15)
+    # the statistic is a z: the units of the acceleration do not matter
+    x, layout = patterns(ref, noise[:5])
+    scaled = x.copy()
+    scaled[:, -len(a) :] *= 1000.0
+    assert coupling(scaled, layout) == pytest.approx(coupling(x, layout), rel=1e-4, abs=1e-6)
+    assert np.allclose(Coupling(layout).fit(x).transform(x), np.arcsinh(coupling(x, layout)))
+
+
+def test_heavier_wheels_couple_the_motor_torque_demand_to_the_acceleration(short):
+    ref = reference(short)
+    heavy = run(short.replace(faults=["F8:severity=1.0"], noise=False)).signals
+    rng = np.random.default_rng(4)
+    z_f8 = coupling(*patterns(ref, np.stack([noise_copy(heavy, rng) - ref for _ in range(4)])))
+    z_nom = coupling(*patterns(ref, np.stack([noise_copy(ref, rng) - ref for _ in range(4)])))
+    j = NAMES.index("Motor2_Torque_Demand")
+    assert z_f8[:, j].min() > 3 > np.abs(z_nom[:, j]).max(), (z_f8[:, j], z_nom[:, j])
