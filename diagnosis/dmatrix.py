@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from diagnosis.features import cycles
 from diagnosis.outcomes import EPOCH, TestClassifier, from_detection
 
 
@@ -35,10 +36,25 @@ def after_detection(o: np.ndarray, events: np.ndarray, share: float | None = 0.5
 class DMatrixClassifier(TestClassifier):
     """Tests -> learned D-matrix -> the nearest row (``metric`` hamming or euclidean); with
     ``soft``, real-valued: codes are the shares of epochs each test failed in, rows their
-    class means, and the nearest row is by Euclidean distance (nearest centroid)."""
+    class means, and the nearest row is by Euclidean distance (nearest centroid).
+
+    With ``modes``, a Boolean D-matrix has a row for each class on each training drive cycle
+    (patterns with the same reference are on the same cycle): a fault's symptoms depend on
+    how the car is driven (a lost message shows in the torque signals only where the torque
+    changes), and one majority row a class leaves the patterns of the other cycle closer to
+    the nominal row. A pattern is the class of the nearest row of any cycle. With
+    ``coupling``, the acceleration-coupling tests too (`diagnosis.outcomes`)."""
 
     def __init__(
-        self, layout=None, metric="hamming", soft=False, epoch=EPOCH, margin=0.25, tau=0.5
+        self,
+        layout=None,
+        metric="hamming",
+        soft=False,
+        epoch=EPOCH,
+        margin=0.25,
+        tau=0.5,
+        coupling=False,
+        modes=False,
     ):
         self.layout = layout
         self.metric = metric
@@ -46,11 +62,16 @@ class DMatrixClassifier(TestClassifier):
         self.epoch = epoch
         self.margin = margin
         self.tau = tau
+        self.coupling = coupling
+        self.modes = modes
 
     def fit(self, X, y):
         X, y, outcomes = self._fit_tests(X, y)
         o = after_detection(outcomes, self.tests_.events_, None if self.soft else 0.5)
-        members = y[:, None] == self.classes_[None, :]
+        mode = cycles(X, self.layout) if self.modes else np.zeros(len(y), int)
+        rows = np.unique(np.stack([np.searchsorted(self.classes_, y), mode], axis=1), axis=0)
+        self.row_class_ = self.classes_[rows[:, 0]]
+        members = (y[:, None] == self.row_class_[None, :]) & (mode[:, None] == rows[None, :, 1])
         counts = members.sum(axis=0)
         self.P_ = (members.T.astype(float) @ o + 1) / (counts[:, None] + 2)
         boolean = np.greater_equal(self.P_, self.tau)
@@ -63,7 +84,7 @@ class DMatrixClassifier(TestClassifier):
         if self.soft:
             o = after_detection(outcomes, self.tests_.events_, None)
             d = ((o[:, None, :] - self.P_[None]) ** 2).sum(axis=2)
-            return self.classes_[np.argmin(d - self.prior_[None] * 1e-9, axis=1)]
+            return self.row_class_[np.argmin(d - self.prior_[None] * 1e-9, axis=1)]
         o = after_detection(outcomes, self.tests_.events_).astype(float)
         if self.metric == "hamming":
             d = np.abs(o[:, None, :] - self.D_[None]).sum(axis=2)
@@ -74,4 +95,4 @@ class DMatrixClassifier(TestClassifier):
         soft = np.sqrt(((o[:, None, :] - self.P_[None]) ** 2).sum(axis=2))
         # ties: nearest Boolean row, then nearest real-valued row, then the commoner class
         key = d * 1e6 + soft - self.prior_[None] * 1e-6  # soft < 1e6 <= any step of d
-        return self.classes_[np.argmin(key, axis=1)]
+        return self.row_class_[np.argmin(key, axis=1)]

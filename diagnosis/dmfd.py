@@ -228,7 +228,8 @@ def _one(m: Model, i: int) -> Model:
 
 
 class DMFDClassifier(TestClassifier):
-    """Tests per epoch -> DMFD inference -> the fault active the longest (nominal if none).
+    """Tests per epoch (with ``coupling``, the acceleration-coupling tests too) -> DMFD
+    inference -> the fault active the longest (nominal if none; ties: see `decide`).
 
     Learned from the training patterns: each test's threshold (nominal patterns), its false
     alarm rate F_j (nominal epochs), Pd_ij (the epochs of class i from its detection on),
@@ -244,6 +245,7 @@ class DMFDClassifier(TestClassifier):
         pv=1e-3,
         prior=1e-3,
         subgradient_steps=100,
+        coupling=True,
     ):
         self.layout = layout
         self.epoch = epoch
@@ -252,6 +254,7 @@ class DMFDClassifier(TestClassifier):
         self.pv = pv
         self.prior = prior
         self.subgradient_steps = subgradient_steps  # the most steps of an inference
+        self.coupling = coupling  # the acceleration-coupling tests too (`diagnosis.outcomes`)
 
     def fit(self, X, y):
         X, y, o = self._fit_tests(X, y)
@@ -291,14 +294,21 @@ class DMFDClassifier(TestClassifier):
         return [sol.x for sol in solutions]
 
     def decide(self, outcomes: np.ndarray) -> np.ndarray:
-        """The classes of patterns from their test outcomes (patterns, tests, epochs)."""
+        """The classes of patterns from their test outcomes (patterns, tests, epochs): the
+        fault active the longest; ties to the one that appears first (a fault's own symptoms
+        come at its onset, evidence that builds up over the run later), then to the one that
+        explains more failed outcomes; nominal where none is active."""
         out = []
-        for sol in solve_many(self.model_, outcomes, self.subgradient_steps):
+        solutions = solve_many(self.model_, outcomes, self.subgradient_steps)
+        for sol, o in zip(solutions, outcomes, strict=True):
             x = sol.x
             active = x.sum(axis=1)
-            out.append(
-                self.faults_[np.argmax(active)] if active.max(initial=0) > 0 else self.nominal_
-            )
+            if active.max(initial=0) == 0:
+                out.append(self.nominal_)
+                continue
+            first = np.where(active > 0, np.argmax(x, axis=1), x.shape[1])
+            explained = ((self.D_.astype(float) @ o) * x).sum(axis=1)
+            out.append(self.faults_[np.lexsort((-explained, first, -active))[0]])
         return np.array(out, dtype=self.classes_.dtype)
 
     def predict_faults(self, X, min_epochs: int = 2) -> list[set]:

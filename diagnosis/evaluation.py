@@ -80,8 +80,8 @@ def methods(layout) -> dict[str, object]:
         "MPLS + KNN": make_pipeline(unfolded(), MPLS(4), knn()),
         "Wavelet + MPLS + SVM": make_pipeline(wavelets(), MPLS(4), svm()),
         "Wavelet + MPLS + KNN": make_pipeline(wavelets(), MPLS(4), knn()),
-        "D-matrix (Hamming)": DMatrixClassifier(layout, "hamming"),
-        "D-matrix (Euclidean)": DMatrixClassifier(layout, "euclidean"),
+        "D-matrix (Hamming)": DMatrixClassifier(layout, "hamming", modes=True),
+        "D-matrix (Euclidean)": DMatrixClassifier(layout, "euclidean", modes=True),
         "D-matrix (real-valued, Euclidean)": DMatrixClassifier(layout, "euclidean", soft=True),
         "DMFD": DMFDClassifier(layout),
         "MPLS (A by inner CV) + SVM": make_pipeline(

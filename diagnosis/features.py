@@ -73,6 +73,16 @@ def blocks(x: np.ndarray, layout) -> dict[str, np.ndarray]:
     return out
 
 
+def cycles(x: np.ndarray, layout) -> np.ndarray:
+    """Numbers the drive cycles of pattern rows: patterns with the same reference block are
+    on the same cycle (all on one without a reference)."""
+    b = blocks(np.asarray(x), layout)
+    if REFERENCE not in b:
+        return np.zeros(len(x), int)
+    ref = b[REFERENCE].reshape(len(x), -1)
+    return np.unique(ref, axis=0, return_inverse=True)[1].reshape(-1)
+
+
 class PatternTransform(TransformerMixin, BaseEstimator):
     """A transform of each pattern row on its own: nothing to learn but the row length."""
 

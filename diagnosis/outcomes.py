@@ -8,7 +8,10 @@ fails (1):
 - per signal, the RMS of the residual in units of its sensor noise scale (the residual test's
   normalisation), too high;
 - per message, the fewest frames in a 1 s window too few, the most too many or too few
-  (the message-rate test), and the alive-counter alarms too many.
+  (the message-rate test), and the alive-counter alarms too many;
+- with ``coupling``, per signal the residual's coupling to the reference acceleration from
+  the start of the run to the end of the epoch (`coupling`), too high or too low: evidence
+  that grows with the run, for a fault no single epoch shows (heavier wheels, F8).
 Every threshold is learned from the nominal training patterns only: the largest deviation
 seen there, times ``1 + margin``.
 """
@@ -81,13 +84,21 @@ class TestBank(BaseEstimator):
     """Learns each test's nominal centre and threshold from the nominal training patterns
     (label 0) and turns statistics into pass/fail outcomes."""
 
-    def __init__(self, layout=None, epoch=EPOCH, margin=0.25):
+    def __init__(self, layout=None, epoch=EPOCH, margin=0.25, coupling=False):
         self.layout = layout
         self.epoch = epoch
         self.margin = margin
+        self.coupling = coupling
+
+    def statistics(self, X) -> tuple[np.ndarray, list[str]]:
+        s, kinds = statistics(X, self.layout, self.epoch)
+        if not self.coupling:
+            return s, kinds
+        z = coupling(X, self.layout, self.epoch)
+        return np.concatenate([s, z[:, :, : s.shape[2]]], axis=1), kinds + ["both"] * z.shape[1]
 
     def fit(self, X, y):
-        s, self.kinds_ = statistics(X, self.layout, self.epoch)
+        s, self.kinds_ = self.statistics(X)
         nominal = s[np.asarray(y) == 0]
         if not len(nominal):
             nominal = s  # no nominal pattern: the centre of everything, a loose threshold
@@ -102,7 +113,7 @@ class TestBank(BaseEstimator):
     def outcomes(self, X) -> np.ndarray:
         """(patterns, tests, epochs) of 0/1; a two-sided statistic gives two tests, high
         then low, so there are more tests than statistics."""
-        s, _ = statistics(X, self.layout, self.epoch)
+        s, _ = self.statistics(X)
         d = s - self.center_[None, :, None]
         th = self.threshold_[None, :, None]
         tests = []
@@ -137,26 +148,35 @@ class Signature(PatternTransform):
         return np.median(s, axis=2)
 
 
-def coupling(X, layout) -> np.ndarray:
-    """(patterns, signals): how much of each residual moves with the reference vehicle's
-    acceleration a, as a z score: the noise-weighted least-squares slope of r on a over the
-    run, divided by its standard error (w = 1 / the sensor noise variance),
+def coupling(X, layout, epoch: float | None = None) -> np.ndarray:
+    """How much of each residual moves with the reference vehicle's acceleration a, as a z
+    score: the noise-weighted least-squares slope of r on a divided by its standard error
+    (w = 1 / the sensor noise variance),
 
         z = sum(w r a) / sqrt(sum(w a^2)),
 
     about N(0, 1) for a nominal residual on any drive cycle (a little less: the noise scale's
     floor), and large for a fault that changes the vehicle's dynamics: a heavier wheel needs
     more torque while the car speeds up and gives more back while it slows down, a bias that
-    no one time window shows but the whole run does. Zeros without an acceleration block."""
+    no one time window shows but the whole run does. Over the run, (patterns, signals); with
+    ``epoch``, from the start to the end of every epoch, (patterns, signals, epochs). Zeros
+    without an acceleration block."""
     b = blocks(np.asarray(X), layout)
     r = b[RESIDUALS]
+    n, j, k = r.shape
+    per = k if epoch is None else max(1, min(k, round(epoch / PERIOD)))
+    e = max(1, k // per)
     if ACCELERATION not in b or REFERENCE not in b:
-        return np.zeros(r.shape[:2])
-    a = b[ACCELERATION].astype(np.float64)
-    w = 1.0 / noise_variance(b[REFERENCE].astype(np.float64), axis=2)
-    num = np.einsum("njk,nk->nj", w * r, a[:, 0])
-    den = np.sqrt(np.einsum("njk,nk->nj", w, a[:, 0] ** 2))
-    return np.where(den > 0, num / np.maximum(den, 1e-300), 0.0)
+        z = np.zeros((n, j, e))
+    else:
+        cut = e * per
+        a = b[ACCELERATION][:, :, :cut].astype(np.float64).reshape(n, 1, e, per)
+        var = noise_variance(b[REFERENCE], axis=2)[:, :, :cut]
+        wa = a / var.reshape(n, j, e, per)  # w a
+        num = np.einsum("njep,njep->nje", wa, r[:, :, :cut].reshape(n, j, e, per)).cumsum(axis=2)
+        den = np.sqrt(np.einsum("njep,nep->nje", wa, a[:, 0]).cumsum(axis=2))
+        z = np.where(den > 0, num / np.maximum(den, 1e-300), 0.0)
+    return z[:, :, 0] if epoch is None else z
 
 
 class Coupling(PatternTransform):
@@ -186,7 +206,7 @@ class TestClassifier(ClassifierMixin, BaseEstimator):
         X, y = validate_data(self, X, y, reset=True)
         self.classes_ = unique_labels(y)
         self.nominal_ = 0 if 0 in self.classes_ else self.classes_[0]
-        self.tests_ = TestBank(self.layout, self.epoch, self.margin)
+        self.tests_ = TestBank(self.layout, self.epoch, self.margin, self.coupling)
         self.tests_.fit(X, np.where(y == self.nominal_, 0, 1))
         return X, y, self.tests_.outcomes(X)
 

@@ -40,8 +40,13 @@ MARGIN = 1.25  # the threshold over the largest nominal S
 def noise_variance(ref: np.ndarray, axis: int = 0) -> np.ndarray:
     """s_ij^2: the sensor noise's variance at each reference value, the scale floored at
     ``FLOOR`` of the signal's largest |reference| along the time ``axis``."""
-    floor = np.maximum(FLOOR * np.abs(ref).max(axis=axis, keepdims=True), 1e-9)
-    return NOISE_VARIANCE * ref * ref + floor * floor
+    ref = np.asarray(ref)
+    top = np.maximum(ref.max(axis=axis, keepdims=True), -ref.min(axis=axis, keepdims=True))
+    floor = np.maximum(FLOOR * top, 1e-9)
+    v = np.square(ref, dtype=np.result_type(ref.dtype, np.float32))  # in place from here
+    v *= NOISE_VARIANCE
+    v += floor * floor
+    return v
 
 
 def noise_scale(ref: np.ndarray, axis: int = 0) -> np.ndarray:

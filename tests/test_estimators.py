@@ -16,6 +16,7 @@ ESTIMATORS = [
     Wavelet(level=2),
     Signature(),
     DMatrixClassifier(),
+    DMatrixClassifier(modes=True),
     DMatrixClassifier(metric="euclidean", soft=True),
     DMFDClassifier(subgradient_steps=20),
 ]

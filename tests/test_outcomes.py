@@ -1,11 +1,12 @@
 """The acceleration coupling statistic: about N(0, 1) on nominal noise whatever the drive
 cycle, proportional to a residual that moves with the acceleration, and positive on the motor
-torque demand of a run whose wheels are heavier than built (F8)."""
+torque demand of a run whose wheels are heavier than built (F8); the tests made of it."""
 
 import numpy as np
 import pytest
 
 from cosim.codec import load
+from diagnosis import outcomes
 from diagnosis.features import ACCELERATION, REFERENCE, RESIDUALS, acceleration, rows
 from diagnosis.outcomes import Coupling, coupling
 from diagnosis.residuals import noise_copy
@@ -67,3 +68,28 @@ def test_heavier_wheels_couple_the_motor_torque_demand_to_the_acceleration(short
     z_nom = coupling(*patterns(ref, np.stack([noise_copy(ref, rng) - ref for _ in range(4)])))
     j = NAMES.index("Motor2_Torque_Demand")
     assert z_f8[:, j].min() > 3 > np.abs(z_nom[:, j]).max(), (z_f8[:, j], z_nom[:, j])
+
+
+def test_the_coupling_tests_learn_from_nominal_and_fail_as_the_evidence_grows(short):
+    ref = reference(short)
+    rng = np.random.default_rng(5)
+    nominal = np.stack([noise_copy(ref, rng) - ref for _ in range(30)])
+    a = acceleration(ref, NAMES)
+    j = NAMES.index("Motor2_Torque_Demand")
+    heavy = np.stack([noise_copy(ref, rng) - ref for _ in range(6)])
+    heavy[:, :, j] += 1.5 * a[None, :]  # about what doubled wheel inertia adds to this demand
+    x_nom, layout = patterns(ref, nominal)
+    x_heavy, _ = patterns(ref, heavy)
+    plain = outcomes.TestBank(layout).fit(x_nom, np.zeros(len(x_nom)))
+    bank = outcomes.TestBank(layout, coupling=True).fit(x_nom, np.zeros(len(x_nom)))
+    n_plain = plain.outcomes(x_nom).shape[1]
+    o_nom, o_heavy = bank.outcomes(x_nom), bank.outcomes(x_heavy)
+    assert o_nom.shape[1] == n_plain + 2 * len(NAMES)  # high and low for every signal
+    assert not o_nom.any()  # thresholds above every nominal statistic
+    high = o_heavy[:, n_plain + 2 * j]  # the motor-2 demand's coupling too high, by epoch
+    assert high[:, -1].all() and (high.sum(axis=0)[:-1] <= high.sum(axis=0)[1:]).all()
+    others = np.delete(o_heavy[:, n_plain:], 2 * j, axis=1)  # a threshold of 30 patterns:
+    assert others.mean() < 0.01  # a chance false alarm, not more
+    z = coupling(x_heavy, layout, epoch=50.0)
+    # the last epoch ends one sample (of 2001) before the run: about the whole-run statistic
+    assert z[:, :, -1] == pytest.approx(coupling(x_heavy, layout), abs=0.05)
