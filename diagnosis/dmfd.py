@@ -196,14 +196,17 @@ def _polish(m: Model, o: _Outcomes, x: np.ndarray, j: np.ndarray) -> tuple[np.nd
     count, _, epochs = x.shape
     cell = o.p * epochs + o.e
     u = o.u_failed(x)
+    # the failed entries each fault can explain (its D row): the only ones its move changes
+    reach = [np.flatnonzero(o.A_f[:, i]) for i in range(x.shape[1])]
     for _ in range(10):
         improved = False
-        for i in range(x.shape[1]):
-            a = o.A_f[:, i]
-            old = x[o.p, i, o.e]
-            rest = u - a * old
+        for i, k in enumerate(reach):
+            a, p, e = o.A_f[k, i], o.p[k], o.e[k]
+            rest = u[k] - a * x[p, i, e]
             diff = _log_fail(rest + a) - _log_fail(rest)
-            gain = o.w_pass[:, i] + np.bincount(cell, diff, count * epochs).reshape(count, epochs)
+            gain = o.w_pass[:, i] + np.bincount(cell[k], diff, count * epochs).reshape(
+                count, epochs
+            )
             one = _one(m, i)
             best, xi = viterbi(one, gain[:, None, :])
             # the objective moves by the best chain value of fault i less its current one
@@ -212,8 +215,7 @@ def _polish(m: Model, o: _Outcomes, x: np.ndarray, j: np.ndarray) -> tuple[np.nd
             if up.any():
                 x[up, i] = xi[up, 0]
                 j[up] += best[up, 0] - now[up]
-                keep = up[o.p]
-                u[keep] = rest[keep] + a[keep] * x[o.p[keep], i, o.e[keep]]
+                u[k] = rest + a * x[p, i, e]
                 improved = True
         if not improved:
             break
@@ -244,7 +246,7 @@ class DMFDClassifier(TestClassifier):
         delta=0.1,
         pv=1e-3,
         prior=1e-3,
-        subgradient_steps=100,
+        subgradient_steps=20,
         coupling=True,
     ):
         self.layout = layout
@@ -253,7 +255,9 @@ class DMFDClassifier(TestClassifier):
         self.delta = delta
         self.pv = pv
         self.prior = prior
-        self.subgradient_steps = subgradient_steps  # the most steps of an inference
+        # the most steps of an inference; 20 chosen on folds of other splits than the report's
+        # (seed 100): 99.3 % in 1.6 ms a pattern, as many as with 100 steps in 6.6 ms
+        self.subgradient_steps = subgradient_steps
         self.coupling = coupling  # the acceleration-coupling tests too (`diagnosis.outcomes`)
 
     def fit(self, X, y):

@@ -141,25 +141,24 @@ class Result:
         }
 
 
-def _last_step_time(model, X) -> float:
-    """The time of the classifier alone on its input, per pattern: a pipeline's last step on
-    what the steps before give it; a test-based method from the test outcomes."""
+def timed_predict(model, X) -> tuple[np.ndarray, float, float]:
+    """A fitted model's predictions on pattern rows ``X``, the time they took a pattern, and
+    the time of the classifier alone on its input (a pipeline's last step on what the steps
+    before give it; a test-based method from the test outcomes), measured in the same pass."""
     from sklearn.pipeline import Pipeline
 
-    if hasattr(model, "decide"):
-        outcomes = model.tests_.outcomes(X)
-        start = time.perf_counter()
-        model.decide(outcomes)
-        return (time.perf_counter() - start) / len(X)
-    if not isinstance(model, Pipeline):
-        return float("nan")
-    steps = model.steps
-    inner = X
-    for _, step in steps[:-1]:
-        inner = step.transform(inner)
     start = time.perf_counter()
-    steps[-1][1].predict(inner)
-    return (time.perf_counter() - start) / len(X)
+    if hasattr(model, "decide"):
+        inner, last = model.tests_.outcomes(X), model.decide
+    elif isinstance(model, Pipeline):
+        inner, last = model[:-1].transform(X), model.steps[-1][1].predict
+    else:
+        inner, last = None, None
+    middle = time.perf_counter()
+    predicted = model.predict(X) if last is None else last(inner)
+    end = time.perf_counter()
+    alone = float("nan") if last is None else (end - middle) / len(X)
+    return predicted, (end - start) / len(X), alone
 
 
 def cross_validate(
@@ -178,13 +177,11 @@ def cross_validate(
     for f, (train, test) in enumerate(folds):
         for name, proto in candidates.items():
             model = clone(proto).fit(P[train], y[train])
-            start = time.perf_counter()
-            predicted = model.predict(P[test])
-            elapsed = time.perf_counter() - start
+            predicted, elapsed, alone = timed_predict(model, P[test])
             res = results[name]
             res.accuracy.append(float(np.mean(predicted == y[test])))
-            res.test_time.append(elapsed / len(test))
-            res.classify_time.append(_last_step_time(model, P[test]))
+            res.test_time.append(elapsed)
+            res.classify_time.append(alone)
             res.confusion += confusion_matrix(y[test], predicted, labels=classes)
             if progress is not None:
                 progress(name, f)

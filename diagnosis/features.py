@@ -79,8 +79,10 @@ def cycles(x: np.ndarray, layout) -> np.ndarray:
     b = blocks(np.asarray(x), layout)
     if REFERENCE not in b:
         return np.zeros(len(x), int)
-    ref = b[REFERENCE].reshape(len(x), -1)
-    return np.unique(ref, axis=0, return_inverse=True)[1].reshape(-1)
+    import hashlib
+
+    keys = [hashlib.blake2b(np.ascontiguousarray(r).tobytes()).digest() for r in b[REFERENCE]]
+    return np.unique(keys, return_inverse=True)[1].reshape(-1)
 
 
 class PatternTransform(TransformerMixin, BaseEstimator):

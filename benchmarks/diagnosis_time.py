@@ -1,0 +1,78 @@
+"""Where a pattern's diagnosis time goes, measured in one run on one half of a data set.
+
+Usage: python benchmarks/diagnosis_time.py [DATASET] [--repeat 3]
+
+Fits every method of `diagnosis.evaluation.methods` on one half of the data set (the first
+5x2cv fold) and times, per test pattern and as the best of ``--repeat`` runs: the whole
+prediction from the pattern rows, the classifier alone on its input (the paper's Table 4
+figure), and the shared stages apart (the test statistics, the acceleration coupling by
+epoch, the windowed residuals, DMFD's inference at 30 and 100 subgradient steps). Ratios
+are ours over the paper's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from diagnosis import evaluation as ev
+from diagnosis.dataset import load_dataset
+from diagnosis.dmfd import solve_many
+from diagnosis.features import Windowed, layout_of, pattern_matrix
+from diagnosis.outcomes import EPOCH, coupling, statistics
+
+
+def best(repeat: int, f) -> float:
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dataset", nargs="?", default="runs/dataset")
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    ds = load_dataset(args.dataset)
+    layout = layout_of(ds)
+    y = ds.label.astype(int)
+    train, test = ev.splits(y)[0]
+    P = pattern_matrix(ds)
+    Pt = P[test]
+    n = len(test)
+    print(f"{args.dataset}: fitted on {len(train)} patterns, timed on {n}; ms a pattern")
+    print(f"{'method':36s} {'from rows':>10s} {'classifier':>11s} {'paper':>8s} {'ratio':>7s}")
+    fitted = {}
+    for name, proto in ev.methods(layout).items():
+        model = fitted[name] = proto.fit(P[train], y[train])
+        runs = [ev.timed_predict(model, Pt)[1:] for _ in range(args.repeat)]
+        whole, alone = min(r[0] for r in runs), min(r[1] for r in runs)
+        paper = ev.PAPER.get(name, (None, None, None))[2]
+        ratio = f"{alone / paper:7.2f}" if paper else "      -"
+        paper_ms = f"{paper * 1e3:8.3f}" if paper else "       -"
+        print(f"{name:36s} {whole * 1e3:10.3f} {alone * 1e3:11.3f} {paper_ms} {ratio}")
+    print("stages:")
+    stages = {
+        "test statistics (50 s epochs)": lambda: statistics(Pt, layout, EPOCH),
+        "acceleration coupling by epoch": lambda: coupling(Pt, layout, EPOCH),
+        "windowed residuals (10 s)": lambda: Windowed(layout=layout).fit(Pt).transform(Pt),
+    }
+    dmfd = fitted["DMFD"]
+    outcomes = dmfd.tests_.outcomes(Pt)
+    for steps in (30, 100):
+        stages[f"DMFD inference, {steps} steps"] = lambda s=steps: solve_many(
+            dmfd.model_, outcomes, s
+        )
+    for name, f in stages.items():
+        print(f"  {name:34s} {best(args.repeat, f) / n * 1e3:10.3f}")
+    print(
+        f"  DMFD: {outcomes.shape[1]} tests x {outcomes.shape[2]} epochs, "
+        f"{outcomes.sum() / n:.0f} failed outcomes a pattern"
+    )
+
+
+if __name__ == "__main__":
+    main()
