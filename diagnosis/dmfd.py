@@ -302,7 +302,7 @@ class DMFDClassifier(TestClassifier):
         fault active the longest; ties to the one that appears first (a fault's own symptoms
         come at its onset, evidence that builds up over the run later), then to the one that
         explains more failed outcomes; nominal where none is active."""
-        out = []
+        out, D = [], self.D_.astype(float)
         solutions = solve_many(self.model_, outcomes, self.subgradient_steps)
         for sol, o in zip(solutions, outcomes, strict=True):
             x = sol.x
@@ -311,7 +311,7 @@ class DMFDClassifier(TestClassifier):
                 out.append(self.nominal_)
                 continue
             first = np.where(active > 0, np.argmax(x, axis=1), x.shape[1])
-            explained = ((self.D_.astype(float) @ o) * x).sum(axis=1)
+            explained = ((D @ o) * x).sum(axis=1)
             out.append(self.faults_[np.lexsort((-explained, first, -active))[0]])
         return np.array(out, dtype=self.classes_.dtype)
 

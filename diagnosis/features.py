@@ -4,14 +4,15 @@ A pattern is what the data set holds of one noisy copy of a run: the residuals o
 signals (samples at 0.1 s), the bus monitor's message counts and alive-counter alarms in 1 s
 windows, the nominal reference of its drive cycle and the reference vehicle's acceleration.
 scikit-learn estimators take a 2-D array, so a pattern is one row: its blocks raveled one
-after another, as ``layout`` says,
-``((name, series, length), ...)``. Every estimator here takes ``layout`` as a parameter;
-with ``layout=None`` a row is a single block of residuals, one series long, which is how
-generic arrays (and scikit-learn's own estimator checks) are read.
+after another, as ``layout`` says, ``((name, series, length), ...)``. Every estimator here
+takes ``layout`` as a parameter; with ``layout=None`` a row is a single block of residuals,
+one series long, which is how generic arrays (and scikit-learn's own estimator checks) are
+read.
 """
 
 from __future__ import annotations
 
+import hashlib
 import warnings
 
 import numpy as np
@@ -44,19 +45,28 @@ def rows(parts: dict[str, np.ndarray], layout) -> np.ndarray:
     return np.hstack([np.asarray(parts[name], np.float32).reshape(n, -1) for name, *_ in layout])
 
 
+def pattern_rows(residuals, rates, counters, ref, signals, layout) -> np.ndarray:
+    """Pattern rows from what a pattern is made of: residuals (patterns, signals, samples),
+    message counts and counter alarms (patterns, messages, windows), the reference
+    (patterns, samples, signals) of ``signals``; the acceleration is derived from it."""
+    parts = {
+        RESIDUALS: residuals,
+        RATES: rates,
+        COUNTERS: counters,
+        REFERENCE: np.asarray(ref).transpose(0, 2, 1),
+    }
+    if SPEED in signals:
+        parts[ACCELERATION] = acceleration(ref, signals)[:, None, :]
+    return rows(parts, layout)
+
+
 def pattern_matrix(ds, index=None) -> np.ndarray:
     """The data set's patterns (all, or those of ``index``) as rows, float32."""
     index = np.arange(len(ds)) if index is None else np.asarray(index)
     ref = ds.reference[ds.profile[index]]
-    parts = {
-        RESIDUALS: ds.X[index],
-        RATES: ds.rates[index],
-        COUNTERS: ds.counters[index],
-        REFERENCE: ref.transpose(0, 2, 1),
-    }
-    if SPEED in ds.signals:
-        parts[ACCELERATION] = acceleration(ref, ds.signals)[:, None, :]
-    return rows(parts, layout_of(ds))
+    return pattern_rows(
+        ds.X[index], ds.rates[index], ds.counters[index], ref, ds.signals, layout_of(ds)
+    )
 
 
 def blocks(x: np.ndarray, layout) -> dict[str, np.ndarray]:
@@ -79,8 +89,6 @@ def cycles(x: np.ndarray, layout) -> np.ndarray:
     b = blocks(np.asarray(x), layout)
     if REFERENCE not in b:
         return np.zeros(len(x), int)
-    import hashlib
-
     keys = [hashlib.blake2b(np.ascontiguousarray(r).tobytes()).digest() for r in b[REFERENCE]]
     return np.unique(keys, return_inverse=True)[1].reshape(-1)
 

@@ -38,6 +38,12 @@ from diagnosis.residuals import noise_variance
 EPOCH = 50.0  # s
 
 
+def _epochs(samples: int, epoch: float) -> tuple[int, int]:
+    """Samples an epoch, and the whole epochs in ``samples`` (at least one)."""
+    per = max(1, min(samples, round(epoch / PERIOD)))
+    return per, max(1, samples // per)
+
+
 def statistics(X, layout, epoch: float = EPOCH) -> tuple[np.ndarray, list[str]]:
     """The tests' statistics, (patterns, statistics, epochs), and the side each fails on
     ("high", "low" or "both"; "event": high, and once is telling): per signal the relative
@@ -48,8 +54,7 @@ def statistics(X, layout, epoch: float = EPOCH) -> tuple[np.ndarray, list[str]]:
     r = b[RESIDUALS]
     ref = b.get(REFERENCE, np.ones_like(r))
     n, j, k = r.shape
-    per = max(1, min(k, round(epoch / PERIOD)))
-    e = max(1, k // per)
+    per, e = _epochs(k, epoch)
 
     def epochs(a):
         return a[:, :, : e * per].reshape(n, a.shape[1], e, per)
@@ -95,7 +100,7 @@ class TestBank(BaseEstimator):
         if not self.coupling:
             return s, kinds
         z = coupling(X, self.layout, self.epoch)
-        return np.concatenate([s, z[:, :, : s.shape[2]]], axis=1), kinds + ["both"] * z.shape[1]
+        return np.concatenate([s, z], axis=1), kinds + ["both"] * z.shape[1]
 
     def fit(self, X, y):
         s, self.kinds_ = self.statistics(X)
@@ -164,8 +169,7 @@ def coupling(X, layout, epoch: float | None = None) -> np.ndarray:
     b = blocks(np.asarray(X), layout)
     r = b[RESIDUALS]
     n, j, k = r.shape
-    per = k if epoch is None else max(1, min(k, round(epoch / PERIOD)))
-    e = max(1, k // per)
+    per, e = (k, 1) if epoch is None else _epochs(k, epoch)
     if ACCELERATION not in b or REFERENCE not in b:
         z = np.zeros((n, j, e))
     else:

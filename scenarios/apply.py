@@ -41,21 +41,11 @@ def save_model(ds, methods, path: Path) -> str:
 def pattern(run: Path, layout, signals, messages) -> np.ndarray:
     """A run folder as one pattern row: its signals minus the nominal reference of its
     scenario, its message counts (the bus monitor's rates.parquet), the reference and its
-    acceleration. A run
-    whose loop had no sensor noise gets one noise copy, as the data set's patterns do; the
-    alive-counter alarms come from its alarms.json."""
+    acceleration. A run whose loop had no sensor noise gets one noise copy, as the data set's
+    patterns do; the alive-counter alarms come from its alarms.json."""
     import pyarrow.parquet as pq
 
-    from diagnosis.features import (
-        ACCELERATION,
-        COUNTERS,
-        RATES,
-        REFERENCE,
-        RESIDUALS,
-        SPEED,
-        acceleration,
-        rows,
-    )
+    from diagnosis.features import RATES, RESIDUALS, pattern_rows
     from diagnosis.monitor import counter_alarms
     from diagnosis.residuals import noise_copy
     from scenarios.references import reference
@@ -89,15 +79,10 @@ def pattern(run: Path, layout, signals, messages) -> np.ndarray:
         c = rates.column(m).to_numpy()[:w]
         counts[i, : len(c)] = c
     alarms = json.loads((run / "alarms.json").read_text())
-    parts = {
-        RESIDUALS: (x[:k] - ref).T,
-        RATES: counts,
-        COUNTERS: counter_alarms(alarms, messages, w),
-        REFERENCE: ref.T,
-    }
-    if SPEED in signals:
-        parts[ACCELERATION] = acceleration(ref, signals)[None]
-    return rows({name: part[None] for name, part in parts.items()}, layout)
+    counters = counter_alarms(alarms, messages, w)
+    return pattern_rows(
+        (x[:k] - ref).T[None], counts[None], counters[None], ref[None], signals, layout
+    )
 
 
 def apply_model(path: Path, run: Path) -> str:
