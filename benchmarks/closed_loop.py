@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cosim.run import BusSpec
+from cosim.bus import BusSpec
 from scenarios.run import run
 from scenarios.scenario import load_scenario
 
@@ -29,7 +29,7 @@ CATEGORIES = {
     "bus": ("cosim/localbus.py", "cosim/lockstep.py", "can/message.py", "can/bus.py"),
     "ECU and plant-node logic": ("ecus/", "plant/node.py", "scenarios/cycles.py"),
     "logging (recorder, traces)": ("cosim/recorder.py", "can/io/"),
-    "node runtime": ("cosim/node.py",),
+    "node runtime": ("cosim/runtime.py", "cosim/frames.py"),
 }
 
 

@@ -16,10 +16,10 @@ import argparse
 import time
 
 from diagnosis import evaluation as ev
-from diagnosis.dataset import load_dataset
 from diagnosis.dmfd import solve_many
 from diagnosis.features import Windowed, layout_of, pattern_matrix
 from diagnosis.outcomes import EPOCH, coupling, statistics
+from studies.dataset import load_dataset
 
 
 def best(repeat: int, f) -> float:

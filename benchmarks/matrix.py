@@ -14,9 +14,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from scenarios.matrix import plan, run_matrix
-from scenarios.references import reference
+from scenarios.nominal import reference
 from scenarios.scenario import load_scenario
+from studies.matrix import plan, run_matrix
 
 
 def main() -> None:

@@ -22,13 +22,17 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.codec import load
-from cosim.recorder import CONTROL
-from cosim.run import BusSpec
+from cosim.bus import BusSpec
+from cosim.codec import load_file
 from cosim.timedbus import DEFAULT_BITRATE, dbc_load
 from plant.node import SENSORS
 from scenarios.run import run
-from scenarios.scenario import load_scenario
+from scenarios.scenario import VEHICLE_DBC, load_scenario
+
+
+def vehicle_db():
+    return load_file(VEHICLE_DBC)
+
 
 #: babbling frames a second on top of BattParam_ECU's ten
 RATES = [0, 250, 500, 750, 1000, 1250, 1500, 1750, 2000, 2250, 2500, 3000, 4000, 6000]
@@ -132,8 +136,8 @@ def main() -> None:
         f"  timed bus at {bus['bitrate'] / 1000:g} kbit/s   {rtf['timed']:6.1f}x real time "
         f"({rtf['timed'] / rtf['ideal']:.2f} of the ideal bus's)"
     )
-    db = load()
-    low, high = dbc_load(db, bus["bitrate"], skip=CONTROL)
+    db = vehicle_db()
+    low, high = dbc_load(db, bus["bitrate"])
     measured = sum(
         m["bits_per_frame"] / db.codec(name).cycle_time for name, m in bus["messages"].items()
     )

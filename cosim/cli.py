@@ -1,6 +1,8 @@
 """The ``rbs`` command line. Sub-commands come from the ``rbs.commands`` entry-point group:
-each entry point is a function that adds its parser to the sub-parsers, so that cosim knows
-none of the packages that provide them."""
+each entry point names a function that adds its parser to the sub-parsers, so that cosim
+knows none of the packages that provide them. A command's module is imported only when that
+command runs (``rbs --help`` imports them all, for their help lines), as python-can imports
+an interface's module only when a bus of it is opened."""
 
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ import logging
 import os
 import signal
 import sys
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoint, entry_points
 
 from cosim import __version__
 from cosim.errors import RbsError
@@ -22,7 +24,21 @@ def from_env(variable: str, fallback=None):
     return os.environ.get(variable) or fallback
 
 
-def build_parser() -> argparse.ArgumentParser:
+def commands() -> dict[str, EntryPoint]:
+    """The registered sub-commands by name, none of them imported yet."""
+    return {ep.name: ep for ep in entry_points(group="rbs.commands")}
+
+
+def _chosen(argv: list[str], known: dict[str, EntryPoint]) -> str | None:
+    """The sub-command ``argv`` names, if it names one (the first word not an option)."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in known else None
+    return None
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser, with every sub-command's parser, or only the one ``argv`` names."""
     parser = argparse.ArgumentParser(
         prog="rbs",
         description="rbs-testbed: a virtual-CAN co-simulation testbed for fault detection and "
@@ -31,13 +47,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"rbs-testbed {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log details (FMU messages)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for ep in sorted(entry_points(group="rbs.commands"), key=lambda e: e.name):
-        ep.load()(sub)
+    known = commands()
+    chosen = _chosen(sys.argv[1:] if argv is None else argv, known)
+    for name in sorted(known) if chosen is None else [chosen]:
+        known[name].load()(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",

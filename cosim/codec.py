@@ -11,17 +11,16 @@ does, so a bad value never wraps around or raises.
 
 from __future__ import annotations
 
+import hashlib
 import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import cache
 from pathlib import Path
 
 import cantools
 
 from cosim.errors import ConfigError
 
-DEFAULT_DBC = Path(__file__).resolve().parent.parent / "dbc" / "rbs.dbc"
 _FORMATS = {
     (8, False): "B",
     (8, True): "b",
@@ -197,26 +196,38 @@ def _compile(lines: list[str], name: str, **namespace):
 
 
 class Database:
-    """The bus's DBC with a codec per message, looked up by name or by frame ID."""
+    """A bus's DBC with a codec per message, looked up by name or by frame ID. Made by
+    `load_file` or `from_text` and handed to whoever needs it: there is no process-wide
+    database."""
 
-    def __init__(self, path: str | Path = DEFAULT_DBC):
-        self.path = Path(path)
-        try:
-            self.cantools = cantools.database.load_file(str(self.path))
-        except (OSError, cantools.database.UnsupportedDatabaseFormatError) as exc:
-            raise ConfigError(f"{self.path}: cannot load the DBC: {exc}") from None
-        self.codecs = [FrameCodec(m) for m in self.cantools.messages]
+    def __init__(self, db: cantools.database.Database, name: str, text: str):
+        self.cantools = db
+        self.name = name  # the file's name, for messages
+        self.text = text  # the DBC itself, as loaded
+        self.sha256 = hashlib.sha256(text.encode()).hexdigest()
+        self.codecs = [FrameCodec(m) for m in db.messages]
         self.by_name = {c.name: c for c in self.codecs}
         self.by_id = {(c.frame_id, c.is_extended): c for c in self.codecs}
         self.by_standard_id = {c.frame_id: c for c in self.codecs if not c.is_extended}
         self.signal_message = {s: c.name for c in self.codecs for s in c.signal_names}
+
+    @classmethod
+    def from_text(cls, text: str, name: str = "bus.dbc") -> Database:
+        """A database from the text of a DBC file; a ConfigError names what is wrong."""
+        try:
+            db = cantools.database.load_string(text, database_format="dbc")
+        except (cantools.database.UnsupportedDatabaseFormatError, ValueError) as exc:
+            raise ConfigError(f"{name}: not a DBC file cantools can read: {exc}") from None
+        if not db.messages:
+            raise ConfigError(f"{name}: the DBC defines no message")
+        return cls(db, name, text)
 
     def codec(self, name: str) -> FrameCodec:
         """The codec of a message by name; a ConfigError names an unknown one."""
         try:
             return self.by_name[name]
         except KeyError:
-            raise ConfigError(f"{self.path.name}: no message named '{name}'") from None
+            raise ConfigError(f"{self.name}: no message named '{name}'") from None
 
     def monitored_signals(self) -> list[tuple[int, str, str]]:
         """(number, signal name, unit) of the monitored signals S1..S25, in order."""
@@ -234,7 +245,16 @@ class Database:
         return attrs[name].value if name in attrs else default
 
 
-@cache
-def load(path: str | Path = DEFAULT_DBC) -> Database:
-    """The database at ``path``, loaded once per process."""
-    return Database(path)
+def load_file(path: str | Path) -> Database:
+    """The database of the DBC file at ``path`` (as cantools' ``load_file``); a ConfigError
+    names the file when it cannot be read."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the DBC: {exc.strerror}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        text = data.decode("cp1252", errors="replace")  # what CANoe writes; cantools' default
+    return Database.from_text(text, path.name)

@@ -8,7 +8,10 @@ import time
 
 import can
 
+from cosim.bus import BusSpec
 from cosim.cli import from_env
+from cosim.errors import ConfigError
+from cosim.multiproc import enlarge_receive_buffer
 
 LIVE_BUSES = ("udp_multicast", "socketcan")
 
@@ -44,15 +47,11 @@ def add_live_bus_arguments(p: argparse.ArgumentParser) -> None:
 
 def open_live_bus(args: argparse.Namespace) -> tuple[can.BusABC, str]:
     """The bus the options name, and its channel."""
-    from cosim.errors import ConfigError
-    from cosim.multiproc import enlarge_receive_buffer
-    from cosim.run import DEFAULT_CHANNEL, BusSpec
-
     if args.bus not in LIVE_BUSES:
         raise ConfigError(f"a running bus is {' or '.join(LIVE_BUSES)}, not {args.bus}")
-    channel = args.channel or DEFAULT_CHANNEL[args.bus]
-    options = {"port": args.port} if args.bus == "udp_multicast" else {}
-    bus = BusSpec(args.bus, channel, options).open()
+    spec = BusSpec(args.bus, args.channel, port=args.port)
+    channel = spec.where
+    bus = spec.open()
     enlarge_receive_buffer(bus)  # a tool that falls behind for a moment loses no frame
     return bus, channel
 

@@ -18,19 +18,9 @@ from collections.abc import Callable, Sequence
 
 import can
 
-from cosim.node import NodeRuntime
+from cosim.frames import canonical
+from cosim.runtime import NodeRuntime
 from cosim.timedbus import TimedBus
-
-
-def _frame_id(frame: can.Message) -> int:
-    return frame.arbitration_id
-
-
-def canonical(frames: list[can.Message]) -> list[can.Message]:
-    """Frames of one tick in the order every backend delivers them: by ID, stable."""
-    if len(frames) > 1:
-        frames.sort(key=_frame_id)
-    return frames
 
 
 def drain(bus: can.BusABC) -> list[can.Message]:

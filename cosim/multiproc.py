@@ -25,22 +25,24 @@ import json
 import os
 import select
 import signal
+import struct
 import subprocess
 import sys
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import can
 
 from cosim.codec import Database
 from cosim.errors import SimulationError
 from cosim.files import atomic_write
-from cosim.lockstep import Pacer, canonical
-from cosim.node import Hook, Node, NodeContext, NodeRuntime, rx_filters
-from cosim.recorder import CONTROL
+from cosim.frames import canonical, rx_filters
+from cosim.lockstep import Pacer
+from cosim.node import Hook, Node, NodeContext
+from cosim.runfolder import RunFolder
+from cosim.runtime import NodeRuntime
 
 HELLO = 0xFFFFFFFF  # an ACK with this tick: a node is up and listening
 STOP = 1  # Sync_Flags bit: finish after this tick
@@ -107,18 +109,25 @@ def data_filters(db: Database) -> list[dict]:
     data message of the DBC. Each process counts all the frames of a tick, as SYNC gives
     their total, so it must hear them all, also those its node does not take in; a frame on
     any other ID (one sent by hand) is kept out of the count."""
-    return rx_filters(db, [c.name for c in db.codecs if c.name not in CONTROL])
+    return rx_filters(db, [c.name for c in db.codecs])
 
 
-def _frame(db: Database, name: str, values: dict) -> can.Message:
-    c = db.codec(name)
-    return can.Message(
-        arbitration_id=c.frame_id, is_extended_id=False, data=c.encode(values), check=False
-    )
+#: The kernel's control messages, on their own channels (never on the vehicle's bus): SYNC
+#: (tick, frames, flags) from the scheduler and ACK (tick, frames, node) from each node.
+SYNC_ID, ACK_ID = 0x7F0, 0x7F1
+_CONTROL = struct.Struct("<IHBx")
 
 
-def _is(db: Database, frame: can.Message, name: str) -> bool:
-    return frame.arbitration_id == db.codec(name).frame_id and not frame.is_extended_id
+def _control(arbitration_id: int, tick: int, frames: int, extra: int) -> can.Message:
+    data = _CONTROL.pack(tick & 0xFFFFFFFF, frames, extra)
+    return can.Message(arbitration_id=arbitration_id, is_extended_id=False, data=data, check=False)
+
+
+def _read(frame: can.Message, arbitration_id: int) -> tuple[int, int, int] | None:
+    """(tick, frames, flags or node) of a control frame of that ID, else None."""
+    if frame.arbitration_id != arbitration_id or frame.is_extended_id or len(frame.data) < 8:
+        return None
+    return _CONTROL.unpack_from(frame.data)
 
 
 def _ready(buses: Sequence[can.BusABC], timeout: float) -> list[can.BusABC]:
@@ -178,7 +187,6 @@ def serve(
     control: Control,
     index: int,
     loopback: bool,
-    out: Path | None,
     hooks: Sequence[Hook] = (),
 ) -> None:
     """Runs one node in this process until the scheduler says stop."""
@@ -191,9 +199,7 @@ def serve(
     last_done, own_prev = -1, 0
 
     def ack(tick: int, frames: int) -> None:
-        ack_bus.send(
-            _frame(db, "Sim_Ack", {"Ack_Tick": tick, "Ack_Frames": frames, "Ack_Node": index})
-        )
+        ack_bus.send(_control(ACK_ID, tick, frames, index))
 
     ack(HELLO, 0)
     heard = time.monotonic()
@@ -215,15 +221,11 @@ def serve(
             if sync_bus not in ready:
                 continue
             for frame in _drain(sync_bus):
-                if not _is(db, frame, "Sim_Sync"):
+                sync = _read(frame, SYNC_ID)
+                if sync is None:
                     continue
                 heard = time.monotonic()
-                s = db.codec("Sim_Sync").decode(frame.data)
-                tick, expected, flags = (
-                    int(s["Sync_Tick"]),
-                    int(s["Sync_Frames"]),
-                    int(s["Sync_Flags"]),
-                )
+                tick, expected, flags = sync
                 if tick == last_done:
                     ack(tick, own_prev)  # our ACK was lost: say it again
                     continue
@@ -234,9 +236,9 @@ def serve(
                 if frames:
                     runtime.deliver(tick, frames)
                 if flags & STOP:
-                    _write_summary(out, node.name, runtime.finish())
+                    _write_summary(ctx.folder, node.name, runtime.finish())
                     ack(tick, 0)
-                    _linger(db, sync_bus, tick, ack)
+                    _linger(sync_bus, tick, ack)
                     return
                 counter.frames = []
                 own_prev = runtime.transmit(tick)
@@ -248,14 +250,14 @@ def serve(
             b.shutdown()
 
 
-def _linger(db: Database, sync_bus: can.BusABC, tick: int, ack: Callable[[int, int], None]) -> None:
+def _linger(sync_bus: can.BusABC, tick: int, ack: Callable[[int, int], None]) -> None:
     """After the last tick: answers SYNC(tick) again while the scheduler repeats it (our
     last ACK was lost), until it has been quiet for ``LINGER`` seconds. A scheduler that
     spawned the node would see it exit cleanly; one that did not can only hear it."""
-    sync = db.codec("Sim_Sync")
     while _ready([sync_bus], LINGER):
         for frame in _drain(sync_bus):
-            if _is(db, frame, "Sim_Sync") and int(sync.decode(frame.data)["Sync_Tick"]) == tick:
+            sync = _read(frame, SYNC_ID)
+            if sync is not None and sync[0] == tick:
                 ack(tick, 0)
 
 
@@ -283,10 +285,11 @@ def _collect(
     return collector.take(n)
 
 
-def _write_summary(out: Path | None, name: str, summary: dict) -> None:
-    if out is not None:
-        with atomic_write(out / f".node-{name}.json") as f:
-            json.dump(summary, f)
+def _write_summary(folder: RunFolder | None, name: str, summary: dict) -> None:
+    """The node's summary, and the files it wrote into the run folder, for the scheduler."""
+    if folder is not None:
+        with atomic_write(folder.path / f".node-{name}.json") as f:
+            json.dump({"summary": summary, "files": folder.written}, f)
 
 
 # -- the scheduler side -----------------------------------------------------------------------
@@ -301,13 +304,11 @@ class Scheduler:
         self,
         names: Sequence[str],
         spawn: Callable[[str, int], list[str]] | None,
-        db: Database,
         data: can.BusABC,
         control: Control,
         dt: float,
     ):
         self.names = list(names)
-        self.db = db
         self.data = data
         self.control = control
         self.dt = dt
@@ -337,11 +338,7 @@ class Scheduler:
                 raise SimulationError(f"node '{name}' died ({how}) at tick {tick}")
 
     def _sync(self, tick: int, frames: int, flags: int = 0) -> None:
-        self.sync_bus.send(
-            _frame(
-                self.db, "Sim_Sync", {"Sync_Tick": tick, "Sync_Frames": frames, "Sync_Flags": flags}
-            )
-        )
+        self.sync_bus.send(_control(SYNC_ID, tick, frames, flags))
 
     def _wait_acks(self, tick: int, sync: tuple[int, int] | None, patience: float) -> int:
         """Waits for ACK(tick) from every node; returns the frames they sent in it."""
@@ -366,13 +363,13 @@ class Scheduler:
                     self.collector.add(frame)
             if self.ack_bus in ready:
                 for frame in _drain(self.ack_bus):
-                    if not _is(self.db, frame, "Sim_Ack"):
+                    a = _read(frame, ACK_ID)
+                    if a is None:
                         continue
-                    a = self.db.codec("Sim_Ack").decode(frame.data)
-                    node = int(a["Ack_Node"])
-                    if int(a["Ack_Tick"]) == tick and node in waiting:
+                    acked, sent, node = a
+                    if acked == tick and node in waiting:
                         waiting.discard(node)
-                        frames += int(a["Ack_Frames"])
+                        frames += sent
             if waiting and time.monotonic() - last >= RETRY:
                 stopping = sync is not None and bool(sync[1] & STOP)
                 self._check_alive(tick if tick != HELLO else -1, waiting, stopping)
@@ -408,9 +405,10 @@ class Scheduler:
             if progress is not None and k % 1000 == 0:
                 progress(k)
 
-    def summaries(self, out: Path | None) -> dict[str, dict]:
-        """Waits for the node processes to exit and reads their summaries (nodes started
-        elsewhere leave theirs in ``out`` only if they share the folder)."""
+    def summaries(self, folder: RunFolder) -> dict[str, dict]:
+        """Waits for the node processes to exit and reads their summaries; the files they
+        wrote into the run folder join its manifest (nodes started elsewhere leave theirs
+        only if they share the folder)."""
         for name, proc in zip(self.names[: len(self.procs)], self.procs, strict=True):
             try:
                 code = proc.wait(timeout=30)
@@ -420,10 +418,13 @@ class Scheduler:
                 raise SimulationError(f"node '{name}' exited with code {code} after the last tick")
         found = {}
         for name in self.names:
-            path = out / f".node-{name}.json" if out is not None else None
-            if path is not None and path.exists():
-                found[name] = json.loads(path.read_text())
+            path = folder.path / f".node-{name}.json"
+            if path.exists():
+                report = json.loads(path.read_text())
                 path.unlink()
+                found[name] = report["summary"]
+                for file in report["files"]:
+                    folder.adopt(file)
         return found
 
     def close(self) -> None:

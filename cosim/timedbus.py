@@ -32,7 +32,7 @@ from cosim.framebits import (
     unstuffed_bits,
     worst_case_bits,
 )
-from cosim.node import make_frame
+from cosim.frames import make_frame
 
 DEFAULT_BITRATE = 500_000
 DEFAULT_TX_BUFFERS = 32

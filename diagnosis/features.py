@@ -16,13 +16,18 @@ import hashlib
 import warnings
 
 import numpy as np
+import pywt
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
+
+from cosim.measurement import SAMPLE_PERIOD as PERIOD
+from diagnosis.residuals import noise_scale
 
 RESIDUALS, RATES, COUNTERS, REFERENCE = "residuals", "rates", "counters", "reference"
 ACCELERATION = "acceleration"
 SPEED = "Vehicle_Speed"  # the signal whose reference gives the drive cycle's acceleration
-PERIOD = 0.1  # s, the residuals' sample period
+#: the paper's method 2: the detail coefficients of a db2 wavelet transform at level 6
+WAVELET, LEVEL = "db2", 6
 
 
 def layout_of(ds) -> tuple[tuple[str, int, int], ...]:
@@ -124,15 +129,13 @@ class Wavelet(PatternTransform):
     """The detail coefficients at one level of a discrete wavelet transform of every series
     of the kept blocks (the paper's method 2: db2, level 6)."""
 
-    def __init__(self, wavelet="db2", level=6, keep=(RESIDUALS,), layout=None):
+    def __init__(self, wavelet=WAVELET, level=LEVEL, keep=(RESIDUALS,), layout=None):
         self.wavelet = wavelet
         self.level = level
         self.keep = keep
         self.layout = layout
 
     def _rows(self, X):
-        import pywt
-
         out = []
         for name, series in blocks(X, self.layout).items():
             if name not in self.keep:
@@ -158,8 +161,6 @@ class Windowed(PatternTransform):
         self.layout = layout
 
     def _rows(self, X):
-        from diagnosis.residuals import noise_scale
-
         b = blocks(X, self.layout)
         out = []
         for name, series in b.items():

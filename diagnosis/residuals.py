@@ -15,22 +15,15 @@ of the drive cycle and a 10 % bias goes unseen everywhere else; with it S_ik of 
 signal is a chi-square sum of 51 terms wherever the vehicle is, and one threshold fits.
 
 T_i is learned from nominal data only: ``MARGIN`` times the largest S_i over noisy nominal
-patterns (``scenarios.references`` makes the references and default thresholds).
+patterns (``scenarios.nominal`` makes the references and default thresholds). The online
+test on the bus is `diagnosis.online.residual_node`.
 """
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 
-from cosim.codec import Database
-from cosim.files import atomic_write
-from cosim.node import Inputs, Node, NodeContext
-from cosim.recorder import CONTROL
-from diagnosis.monitor import Alarm
-from plant.node import NOISE_VARIANCE
+from cosim.measurement import NOISE_VARIANCE
 
 WINDOW = 50  # L of eq. (26): the sum runs over L + 1 samples
 FLOOR = 0.01  # the noise scale's floor, a share of the signal's largest |reference|
@@ -70,12 +63,6 @@ def statistic(residuals: np.ndarray, ref: np.ndarray, window: int = WINDOW) -> n
     return window_sums(z * z, window)
 
 
-def noise_copy(signals: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """The signals with sensor noise of variance 0.6 % of their square added (SNR 22.2 dB),
-    as the paper makes its noise copies."""
-    return signals + np.abs(signals) * rng.standard_normal(signals.shape) * np.sqrt(NOISE_VARIANCE)
-
-
 def learn(ref: np.ndarray, nominal: list[np.ndarray], margin: float = MARGIN) -> np.ndarray:
     """T_i: ``margin`` times the largest S_i over nominal patterns (their signals), plus one
     (a sample one noise scale off: what noise-free nominal data, whose S is 0, allows)."""
@@ -89,48 +76,3 @@ def first_exceedance(s: np.ndarray, thresholds: np.ndarray, start: int = 0) -> n
     over = s[start:] > thresholds
     first = np.argmax(over, axis=0) + start
     return np.where(over.any(axis=0), first, -1)
-
-
-class ResidualMonitor(Node):
-    """eq. (26)-(27) on the bus, every 0.1 s: one alarm when a signal's S passes its
-    threshold, another each time it passes it again after falling back below."""
-
-    name = "residuals"
-
-    def __init__(self, db: Database, ref: np.ndarray, thresholds: np.ndarray, period=0.1):
-        self.monitored = db.monitored_signals()
-        self.names = [name for _, name, _ in self.monitored]
-        self.rx = tuple(sorted({db.signal_message[n] for n in self.names} - set(CONTROL)))
-        self.ref = ref
-        self.scale = noise_scale(ref)
-        self.thresholds = np.asarray(thresholds, dtype=float)
-        self.period = period
-        self.alarms: list[Alarm] = []
-
-    def start(self, ctx: NodeContext) -> None:
-        self.every = round(self.period / ctx.dt)
-        self.squares = np.zeros((WINDOW + 1, len(self.names)))
-        self.raised = np.zeros(len(self.names), dtype=bool)
-        self.out = ctx.options.get("out")
-
-    def step(self, t: float, rx: Inputs):
-        k = rx.tick
-        j = k // self.every
-        if k % self.every or j >= len(self.ref):
-            return {}
-        values = rx.values
-        z = (np.array([values.get(n, 0.0) for n in self.names]) - self.ref[j]) / self.scale[j]
-        self.squares[j % (WINDOW + 1)] = z * z
-        over = self.squares.sum(axis=0) > self.thresholds
-        for i in np.nonzero(over & ~self.raised)[0]:
-            number, name, _ = self.monitored[i]
-            detail = f"S{number} over its threshold"
-            self.alarms.append(Alarm(round(t, 6), "residual", name, detail))
-        self.raised = over
-        return {}
-
-    def finish(self) -> dict:
-        if self.out is not None:
-            with atomic_write(Path(self.out) / "residual_alarms.json") as f:
-                json.dump([a.__dict__ for a in self.alarms], f, indent=1)
-        return {"alarms": len(self.alarms)}

@@ -4,7 +4,7 @@ measured current, eq. (8), with the temperature-dependent capacity."""
 from __future__ import annotations
 
 from cosim.node import Inputs, Node, NodeContext
-from ecus.common import calibration, clamp
+from ecus.common import Calibration, clamp
 
 
 class BatteryCU(Node):
@@ -15,8 +15,11 @@ class BatteryCU(Node):
     rx = ("Batt_Sensors",)
     tx = ("BattParam_ECU",)
 
+    def __init__(self, calibration: Calibration):
+        self.cal = calibration
+
     def start(self, ctx: NodeContext) -> None:
-        cal = calibration(ctx)
+        cal = self.cal
         self.soc = cal.battery_soc_init
         self.capacity = cal.battery_capacity
         self.dt = ctx.dt

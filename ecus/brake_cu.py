@@ -4,7 +4,7 @@ normalised brake command, eq. (22) inverted."""
 from __future__ import annotations
 
 from cosim.node import Inputs, Node, NodeContext
-from ecus.common import calibration, clamp
+from ecus.common import Calibration, clamp
 
 
 class BrakeCU(Node):
@@ -15,8 +15,11 @@ class BrakeCU(Node):
     rx = ("Mechanical_BrkParam_ECU",)
     tx = ("Wheel_Cmd",)
 
+    def __init__(self, calibration: Calibration):
+        self.cal = calibration
+
     def start(self, ctx: NodeContext) -> None:
-        self.max_torque = calibration(ctx).brake_torque_max
+        self.max_torque = self.cal.brake_torque_max
 
     def step(self, t: float, rx: Inputs):
         cmd = clamp(rx.get("Wheel_Brake_Torque_Demand") / self.max_torque, 0.0, 1.0)

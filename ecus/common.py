@@ -51,12 +51,6 @@ class Calibration:
         return self.gear1_efficiency if gear == 1 else (self.gear2_efficiency if gear == 2 else 1.0)
 
 
-def calibration(ctx) -> Calibration:
-    """The calibration a node's context carries (the nominal one if none)."""
-    cal = ctx.options.get("calibration") if ctx is not None else None
-    return cal if isinstance(cal, Calibration) else Calibration()
-
-
 class LowPass:
     """First-order low-pass filter, time constant ``tau``, discretised at ``dt``."""
 

@@ -4,12 +4,14 @@ vehicle-loss feed-forward of eqs. (1)-(3), as a torque demand at the wheels."""
 from __future__ import annotations
 
 from cosim.node import Inputs, Node, NodeContext
-from ecus.common import LowPass, calibration, clamp
+from ecus.common import Calibration, LowPass, clamp
 
 
 class Driver(Node):
     """tau_dmd = tau_variation + tau_loss (eq. 1): ``kp e + ki int(e)`` (eq. 2) plus inertia,
-    drag and rolling resistance of the demanded motion (eq. 3)."""
+    drag and rolling resistance of the demanded motion (eq. 3). ``cycle`` is the drive cycle
+    it follows (anything with ``speed(t)`` in m/s), ``calibration`` the vehicle as it knows
+    it."""
 
     name = "driver"
     dbc_node = "Driver"
@@ -18,20 +20,21 @@ class Driver(Node):
 
     def __init__(
         self,
+        cycle,
+        calibration: Calibration,
         kp: float = 600.0,
         ki: float = 120.0,
         speed_filter: float = 0.15,
         preview: float = 0.3,
         hold_torque: float = 600.0,
     ):
+        self.cycle, self.cal = cycle, calibration
         self.kp, self.ki = kp, ki
         self.speed_filter = speed_filter
         self.preview = preview  # s: feed-forward looks ahead over the loop's delay
         self.hold_torque = hold_torque  # N.m of braking that holds the car at a stop
 
     def start(self, ctx: NodeContext) -> None:
-        self.cal = calibration(ctx)
-        self.cycle = ctx.scenario.cycle
         self.dt = ctx.dt
         self.speed = LowPass(self.speed_filter, ctx.dt, 0.0)
         self.integral = 0.0

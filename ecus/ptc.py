@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from cosim.node import Inputs, Node, NodeContext
-from ecus.common import LowPass, calibration, clamp
+from ecus.common import Calibration, LowPass, clamp
 
 
 @dataclass(frozen=True)
@@ -72,11 +72,11 @@ class PowertrainController(Node):
         "Transmission_Cmd",
     )
 
-    def __init__(self, strategy: Strategy | None = None):
+    def __init__(self, calibration: Calibration, strategy: Strategy | None = None):
+        self.cal = calibration
         self.s = strategy or Strategy()
 
     def start(self, ctx: NodeContext) -> None:
-        self.cal = calibration(ctx)
         self.dt = ctx.dt
         self.soc_target = self.s.soc_target
         self.speed = LowPass(0.1, ctx.dt, 0.0)
@@ -130,7 +130,6 @@ class PowertrainController(Node):
         shifting = t < self.shift_until
         n1 = cal.gear_ratio(self.gear) * cal.final_drive_ratio
         eta1 = cal.gear_efficiency(self.gear) * cal.final_drive_efficiency
-        r2, eta2 = cal.motor2_reduction_ratio, cal.motor2_reduction_efficiency
         shaft = w_wh * n1
         shaft_ok = shaft > s.lock_margin * cal.engine_idle_speed and demand >= 0.0
         wanted = self._engine_wanted(t, soc, self.power.value, shaft_ok)
@@ -140,61 +139,102 @@ class PowertrainController(Node):
         started = get("Engine_Speed", 0.0) > 0.9 * cal.engine_idle_speed
         clutch = 1.0 if self.engine_on and started and not shifting else 0.0
         locked = get("Clutch_Locked", 0.0) >= 0.5 and clutch == 1.0
-        p_dis, p_chg = self._battery_limits(soc)
-
-        t1_hi, t1_lo = get("Motor1_Torque_Max_Avail", 0.0), get("Motor1_Torque_Min_Avail", 0.0)
-        t2_hi, t2_lo = get("Motor2_Torque_Max_Avail", 0.0), get("Motor2_Torque_Min_Avail", 0.0)
-        e_hi, e_lo = get("Engine_Torque_Max_Avail", 0.0), get("Engine_Torque_Min_Avail", 0.0)
-        w1, w2 = abs(get("Motor1_Speed", 0.0)), abs(get("Motor2_Speed", 0.0))
+        limits = _Limits(get)
         t_e = t1 = t2 = brake = 0.0
-
         if v < s.stop_speed and demand <= 0.0:  # at a stop: the friction brake holds
             brake = -demand
         elif demand >= 0.0:
-            rest = demand
-            if locked:  # parallel: the engine carries the demand plus charge-sustaining power
-                charge = clamp(
-                    s.charge_gain * (self.soc_target - soc), -s.charge_power_max, s.charge_power_max
-                )
-                w_e = max(get("Engine_Speed", 0.0), cal.engine_idle_speed)
-                t_e = clamp((demand * w_wh / eta1 + charge) / w_e, 0.0, e_hi)
-                rest = demand - t_e * n1 * eta1
-            # electric: motor2 first, then motor1 through the gearbox, within battery power
-            t2 = clamp(rest / (r2 * eta2), t2_lo, t2_hi)
-            if rest < 0.0:  # the engine gives more than asked: motor2 charges
-                t2 = max(t2, -p_chg / max(w2, 1.0))
-            else:  # within the battery's discharge power
-                t2 = min(t2, p_dis / max(w2, 1.0))
-            rest -= t2 * r2 * eta2
-            if rest > 0.0 and n1 > 0.0 and not shifting:
-                budget = max(p_dis - t2 * w2, 0.0)
-                t1 = min(rest / (n1 * eta1), t1_hi, budget / max(w1, 1.0))
-        else:  # braking: regeneration first, the rest by friction
-            fade = clamp((v - s.regen_min_speed) / (s.regen_full_speed - s.regen_min_speed), 0, 1)
-            t2 = max(demand * fade / r2, t2_lo, -p_chg / max(w2, 1.0))
-            rest = demand - t2 * r2
-            if n1 > 0.0 and clutch == 0.0 and not shifting:
-                budget = max(p_chg + t2 * w2, 0.0)
-                t1 = max(rest * fade / n1, t1_lo, -budget / max(w1, 1.0))
-                rest -= t1 * n1
-            brake = max(-rest, 0.0)
+            t_e, t1, t2 = self._propel(get, limits, demand, soc, w_wh, n1, eta1, locked, shifting)
+        else:
+            t1, t2, brake = self._brake(limits, demand, soc, v, n1, clutch, shifting)
+        return self._frames(limits, t_e, t1, t2, brake, clutch)
 
+    def _propel(self, get, lim, demand, soc, w_wh, n1, eta1, locked, shifting):
+        """Propelling: in parallel the engine carries the demand plus charge-sustaining
+        power; electric, motor2 first, then motor1 through the gearbox, within the battery's
+        power. Returns the engine, motor1 and motor2 torques."""
+        s, cal = self.s, self.cal
+        r2, eta2 = cal.motor2_reduction_ratio, cal.motor2_reduction_efficiency
+        p_dis, p_chg = self._battery_limits(soc)
+        t_e = t1 = 0.0
+        rest = demand
+        if locked:
+            charge = clamp(
+                s.charge_gain * (self.soc_target - soc), -s.charge_power_max, s.charge_power_max
+            )
+            w_e = max(get("Engine_Speed", 0.0), cal.engine_idle_speed)
+            t_e = clamp((demand * w_wh / eta1 + charge) / w_e, 0.0, lim.e_hi)
+            rest = demand - t_e * n1 * eta1
+        t2 = clamp(rest / (r2 * eta2), lim.t2_lo, lim.t2_hi)
+        if rest < 0.0:  # the engine gives more than asked: motor2 charges
+            t2 = max(t2, -p_chg / max(lim.w2, 1.0))
+        else:  # within the battery's discharge power
+            t2 = min(t2, p_dis / max(lim.w2, 1.0))
+        rest -= t2 * r2 * eta2
+        if rest > 0.0 and n1 > 0.0 and not shifting:
+            budget = max(p_dis - t2 * lim.w2, 0.0)
+            t1 = min(rest / (n1 * eta1), lim.t1_hi, budget / max(lim.w1, 1.0))
+        return t_e, t1, t2
+
+    def _brake(self, lim, demand, soc, v, n1, clutch, shifting):
+        """Braking: regeneration first (motor2, then motor1 with the clutch open), within
+        the battery's charge power and fading out at low speed; the rest by friction.
+        Returns the motor1 and motor2 torques and the friction brake torque."""
+        s, cal = self.s, self.cal
+        r2 = cal.motor2_reduction_ratio
+        _, p_chg = self._battery_limits(soc)
+        t1 = 0.0
+        fade = clamp((v - s.regen_min_speed) / (s.regen_full_speed - s.regen_min_speed), 0, 1)
+        t2 = max(demand * fade / r2, lim.t2_lo, -p_chg / max(lim.w2, 1.0))
+        rest = demand - t2 * r2
+        if n1 > 0.0 and clutch == 0.0 and not shifting:
+            budget = max(p_chg + t2 * lim.w2, 0.0)
+            t1 = max(rest * fade / n1, lim.t1_lo, -budget / max(lim.w1, 1.0))
+            rest -= t1 * n1
+        return t1, t2, max(-rest, 0.0)
+
+    def _frames(self, lim, t_e, t1, t2, brake, clutch):
         return {
             "Motor1Param_ECU": {"Motor1_Torque_Demand": t1},
             "Motor1Param_ECU_Limits": {
-                "Motor1_Max_Propelling_Torque": max(t1_hi, 0.0),
-                "Motor1_Max_Braking_Torque": max(-t1_lo, 0.0),
+                "Motor1_Max_Propelling_Torque": max(lim.t1_hi, 0.0),
+                "Motor1_Max_Braking_Torque": max(-lim.t1_lo, 0.0),
             },
             "Motor2Param_ECU": {"Motor2_Torque_Demand": t2},
             "Motor2Param_ECU_Limits": {
-                "Motor2_Max_Propelling_Torque": max(t2_hi, 0.0),
-                "Motor2_Max_Braking_Torque": max(-t2_lo, 0.0),
+                "Motor2_Max_Propelling_Torque": max(lim.t2_hi, 0.0),
+                "Motor2_Max_Braking_Torque": max(-lim.t2_lo, 0.0),
             },
             "Mechanical_BrkParam_ECU": {"Wheel_Brake_Torque_Demand": brake},
             "EngineParam_ECU": {
                 "Engine_On_Command": 1.0 if self.engine_on else 0.0,
                 "Engine_Torque_Demand": t_e,
             },
-            "EngineParam_ECU_Limits": {"Max_Engine_Torque": e_hi, "Min_Engine_Torque": e_lo},
+            "EngineParam_ECU_Limits": {
+                "Max_Engine_Torque": lim.e_hi,
+                "Min_Engine_Torque": lim.e_lo,
+            },
             "Transmission_Cmd": {"Gear_Command": self.gear, "Clutch_Command": clutch},
         }
+
+
+class _Limits:
+    """What the components can give now, from their own feedback: the torque range of
+    each and the motors' speeds."""
+
+    __slots__ = ("t1_hi", "t1_lo", "t2_hi", "t2_lo", "e_hi", "e_lo", "w1", "w2")
+
+    def __init__(self, get):
+        self.t1_hi, self.t1_lo = (
+            get("Motor1_Torque_Max_Avail", 0.0),
+            get("Motor1_Torque_Min_Avail", 0.0),
+        )
+        self.t2_hi, self.t2_lo = (
+            get("Motor2_Torque_Max_Avail", 0.0),
+            get("Motor2_Torque_Min_Avail", 0.0),
+        )
+        self.e_hi, self.e_lo = (
+            get("Engine_Torque_Max_Avail", 0.0),
+            get("Engine_Torque_Min_Avail", 0.0),
+        )
+        self.w1, self.w2 = abs(get("Motor1_Speed", 0.0)), abs(get("Motor2_Speed", 0.0))

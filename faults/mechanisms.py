@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Mapping
 from typing import ClassVar
 
 import can
 
 from cosim.errors import ConfigError
-from cosim.node import make_frame
+from cosim.frames import make_frame
+from cosim.node import Tunable
 from faults.script import FaultScript, Param
 
 
@@ -39,16 +41,19 @@ class ParameterChange(FaultScript):
     node = "plant"
     parameter: ClassVar[str] = ""
 
-    def initial_parameters(self) -> dict[str, float]:
+    def initial_parameters(self, vehicle: Mapping[str, float]) -> dict[str, float]:
         if self.onset > 0:
             return {}
-        return {self.parameter: self.ctx.options["built"][self.parameter] * (1 + self.severity)}
+        return {self.parameter: vehicle[self.parameter] * (1 + self.severity)}
 
     def on_start(self) -> None:
-        self.plant = self.runtime.node.plant  # type: ignore[union-attr]
-        self.nominal = self.ctx.options["built"][self.parameter]  # the vehicle as built
+        node = self.attached
+        if not isinstance(node, Tunable):
+            raise ConfigError(f"fault {self.name}: node '{node.name}' has no parameters to change")
+        self.target_node = node
+        self.nominal = self.vehicle[self.parameter]  # the vehicle as built
         self.applied = self.onset == 0
-        if self.onset > 0 and self.plant.variables[self.parameter].variability != "tunable":
+        if self.onset > 0 and not node.tunable(self.parameter):
             raise ConfigError(
                 f"fault {self.name}: {self.parameter} is fixed at the start; its onset must be 0"
             )
@@ -57,7 +62,7 @@ class ParameterChange(FaultScript):
         if self.active() != self.applied:
             self.applied = not self.applied
             value = self.nominal * (1 + self.severity) if self.applied else self.nominal
-            self.plant.set_parameter(self.parameter, value)
+            self.target_node.set_parameter(self.parameter, value)
             self.write(f"{self.parameter} = {value:g}")
 
 
@@ -69,7 +74,7 @@ class _MessageFault(FaultScript):
     all_messages: ClassVar[bool] = False
 
     def on_start(self) -> None:
-        sent = self.runtime.node.tx  # type: ignore[union-attr]
+        sent = self.attached.tx
         if self.all_messages:
             self.messages = set(sent)
         else:
@@ -143,7 +148,7 @@ class Babble(_MessageFault):
     def on_tick(self) -> None:
         if not self.active() or self.last is None:
             return
-        self.owed += self.values["rate"] * self.runtime.dt  # type: ignore[union-attr]
+        self.owed += self.values["rate"] * self.dt
         while self.owed >= 1.0 - 1e-9:
             self.owed -= 1.0
             self.output(self.last)

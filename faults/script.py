@@ -13,23 +13,27 @@ test node does:
     write(text)                a line in the run's log
 
 Time is the virtual clock (``self.now``); randomness comes from ``self.rng``, seeded by the
-run's seed only. Every script has an onset and an optional end (``active`` says whether the
-fault is on now) and a severity; its other parameters are declared in ``params``.
+run's seed only; ``self.attached`` is the node it is attached to and ``self.db`` the bus's
+database. Every script has an onset and an optional end (``active`` says whether the fault
+is on now) and a severity; its other parameters are declared in ``params``.
 """
 
 from __future__ import annotations
 
 import difflib
 import logging
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import can
 import numpy as np
 
-from cosim.codec import Database, load
+from cosim.codec import Database
 from cosim.errors import ConfigError
-from cosim.node import Hook, NodeContext, NodeRuntime, make_frame
+from cosim.frames import make_frame
+from cosim.node import Hook, Node
+from cosim.runtime import NodeRuntime
 
 log = logging.getLogger("rbs.fault")
 
@@ -83,20 +87,34 @@ class FaultScript:
         self.onset, self.end = self.values["onset"], self.values["end"]
         self.severity = self.values["severity"]
         self.now = 0.0
+        self.dt = 0.0  # the tick, s
         self.runtime: NodeRuntime | None = None
-        self.db: Database = load()
         self.rng = np.random.default_rng(0)
+        self.vehicle: Mapping[str, float] = {}
         self._next_timer = 0.0
 
     @classmethod
     def spec(cls) -> dict[str, Param]:
         return {**COMMON, **cls.params}
 
-    def bind(self, ctx: NodeContext) -> None:
-        """Gives the script the run's context and its random generator, from the run's seed
-        and the fault's name."""
-        self.ctx = ctx
-        self.rng = ctx.rng(f"fault {self.name}")
+    def bind(self, rng: np.random.Generator, vehicle: Mapping[str, float]) -> None:
+        """Gives the script its random generator (from the run's seed and the fault's name)
+        and the vehicle as the run builds it, faults aside: every parameter of the plant
+        by name (what a parametric fault changes from)."""
+        self.rng = rng
+        self.vehicle = vehicle
+
+    @property
+    def attached(self) -> Node:
+        """The node the script is attached to (named by ``node``)."""
+        assert self.runtime is not None, "the script is not attached to a running node"
+        return self.runtime.node
+
+    @property
+    def db(self) -> Database:
+        """The database of the bus the script's node is on."""
+        assert self.runtime is not None, "the script is not attached to a running node"
+        return self.runtime.db
 
     def describe(self) -> dict[str, Any]:
         """The fault's ledger entry."""
@@ -158,8 +176,9 @@ class FaultScript:
             frame.timestamp, frame.arbitration_id, frame.is_extended_id, codec.encode(values)
         )
 
-    def initial_parameters(self) -> dict[str, float]:
-        """Plant parameters this fault sets before the first step (parametric faults at 0)."""
+    def initial_parameters(self, vehicle: Mapping[str, float]) -> dict[str, float]:
+        """Plant parameters this fault sets before the first step (parametric faults at 0),
+        given the vehicle's parameters as built without faults."""
         return {}
 
 
@@ -171,6 +190,7 @@ class _Adapter(Hook):
 
     def on_start(self, runtime: NodeRuntime) -> None:
         self.script.runtime = runtime
+        self.script.dt = runtime.dt
         self.script.on_start()
 
     def on_tick(self, tick: int, t: float) -> None:

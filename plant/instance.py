@@ -316,3 +316,14 @@ class Plant:
 
     def __del__(self) -> None:
         self.close()
+
+
+def built_parameters(fmu: Path, parameters: Mapping[str, float]) -> dict[str, float]:
+    """Every Real parameter and calculated parameter of the plant as ``fmu`` builds it with
+    ``parameters``: the vehicle as a run's controllers know it."""
+    with Plant(fmu, parameters) as p:
+        return {
+            name: p.parameter(name)
+            for name, v in p.variables.items()
+            if v.causality in ("parameter", "calculatedParameter") and v.type == "Real"
+        }

@@ -7,15 +7,17 @@ asks for it, then applies the latest commands and steps the FMU from t to t + dt
 
 from __future__ import annotations
 
-import math
-import operator
+from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 
+from cosim.measurement import NOISE_SCALE, SAMPLE_PERIOD, samples_per_period
 from cosim.node import Inputs, Node, NodeContext
 from plant.instance import Plant
+from plant.metrics import Metrics
 
-NOISE_VARIANCE = 0.006  # of the signal's square
+TRUTH_FILE = "truth.parquet"
 
 #: Sensor frames: DBC signal -> (FMU output, offset added). Temperatures go on the bus in degC.
 SENSORS: dict[str, dict[str, tuple[str, float]]] = {
@@ -106,22 +108,33 @@ COMMANDS = {
 
 
 class PlantNode(Node):
-    """The powertrain FMU as a node."""
+    """The powertrain FMU as a node: ``fmu`` built with ``parameters`` (by name), on a road
+    of ``grade`` rad, its sensors noisy if ``noise``; ``cycle`` (anything with
+    ``speed(t)``), if given, is what the speed-tracking figure compares with. With a run
+    folder it writes truth.parquet. Its FMU's parameters can be changed while it runs
+    (`cosim.node.Tunable`): what the parametric faults do."""
 
     name = "plant"
     dbc_node = "Plant"
     rx = ("Transmission_Cmd", "Engine_Cmd", "Motor1_Cmd", "Motor2_Cmd", "Wheel_Cmd")
     tx = tuple(SENSORS)
 
+    def __init__(
+        self,
+        fmu: Path,
+        parameters: Mapping[str, float] | None = None,
+        noise: bool = False,
+        grade: float = 0.0,
+        cycle=None,
+    ):
+        self.fmu = fmu
+        self.parameters = dict(parameters or {})
+        self.noise = noise
+        self.grade = grade
+        self.cycle = cycle
+
     def start(self, ctx: NodeContext) -> None:
-        scenario = ctx.scenario
-        self.plant = Plant(
-            ctx.options.get("fmu"),
-            parameters=ctx.options.get("plant_parameters", getattr(scenario, "parameters", {})),
-            step=ctx.dt,
-            start_time=0.0,
-        )
-        self.noise = bool(getattr(scenario, "noise", False))
+        self.plant = Plant(self.fmu, parameters=self.parameters, step=ctx.dt, start_time=0.0)
         self.rng = ctx.rng("plant")
         self._real, self._bool = self.plant.outputs(), self.plant.outputs("Boolean")
         self._layout()
@@ -129,12 +142,11 @@ class PlantNode(Node):
             (*self.plant.input_slot(name), sig, default)
             for name, (sig, default) in COMMANDS.items()
         ]
-        self.grade = getattr(scenario, "grade", 0.0)
-        self._out = ctx.options.get("out")
-        self._every = round(0.1 / ctx.dt)
-        self._truth = [] if self._out is not None else None
+        self.folder, self.db = ctx.folder, ctx.db
+        self._every = samples_per_period(ctx.dt)
+        self._truth = [] if self.folder is not None else None
         self._truth_index = [self.plant.output_index(out) for _, (out, _) in TRUTH.items()]
-        self.metrics = Metrics(self.plant, getattr(scenario, "cycle", None), ctx.dt)
+        self.metrics = Metrics(self.plant, self.cycle, ctx.dt)
         self.plant.set(road_grade=self.grade)
 
     def step(self, t: float, rx: Inputs):
@@ -155,7 +167,7 @@ class PlantNode(Node):
         y = self._real.tolist() + self._bool.tolist()
         noise = None
         if self.noise:
-            noise = (self.rng.standard_normal(self._n_noisy) * math.sqrt(NOISE_VARIANCE)).tolist()
+            noise = (self.rng.standard_normal(self._n_noisy) * NOISE_SCALE).tolist()
         out, i = {}, 0
         for msg, signals in self._frames:
             frame = {}
@@ -172,15 +184,12 @@ class PlantNode(Node):
         """truth.parquet: the plant's own values of its monitored signals, before sensor
         noise and sensor faults (ground truth for residuals), row for row beside
         signals.parquet."""
-        from cosim.codec import load
-        from cosim.run import write_table
-
-        db = load()
-        units = {s.name: s.unit or "" for m in db.cantools.messages for s in m.signals}
         values = np.array(self._truth)
         values += np.array([offset for _, offset in TRUTH.values()])
+        units = {s.name: s.unit or "" for m in self.db.cantools.messages for s in m.signals}
         columns = [(sig, values[:, i], {"unit": units.get(sig, "")}) for i, sig in enumerate(TRUTH)]
-        write_table(self._out / "truth.parquet", np.arange(len(values)) * 0.1, columns)
+        times = np.arange(len(values)) * SAMPLE_PERIOD
+        self.folder.write_table(TRUTH_FILE, times, columns)
 
     def _layout(self) -> None:
         """Where each sensor signal comes from in the FMU's outputs (the Real ones, then the
@@ -195,6 +204,17 @@ class PlantNode(Node):
             self._frames.append((msg, signals))
         self._n_noisy = sum(s[-1] for _, signals in self._frames for s in signals)
 
+    # -- Tunable: the FMU's parameters while it runs ---------------------------------------
+
+    def parameter(self, name: str) -> float:
+        return self.plant.parameter(name)
+
+    def set_parameter(self, name: str, value: float) -> None:
+        self.plant.set_parameter(name, value)
+
+    def tunable(self, name: str) -> bool:
+        return self.plant.variables[name].variability == "tunable"
+
     def finish(self) -> dict:
         summary = self.metrics.summary()
         summary["parameters"] = {
@@ -205,96 +225,3 @@ class PlantNode(Node):
             self._write_truth()
         self.plant.close()
         return summary
-
-
-class Metrics:
-    """Figures of a run from the plant's true (noise-free) outputs."""
-
-    #: the outputs `update` reads, in the order it unpacks them
-    READS = (
-        "vehicle_speed",
-        "battery_soc",
-        "battery_voltage",
-        "battery_current",
-        "wheel_torque",
-        "wheel_output_speed",
-        "engine_fuel_rate",
-        "engine_torque",
-        "engine_torque_max",
-        "engine_speed",
-        "motor1_torque",
-        "motor1_torque_max",
-        "motor1_torque_min",
-        "motor2_torque",
-        "motor2_torque_max",
-        "motor2_torque_min",
-    )
-
-    def __init__(self, plant: Plant, cycle, dt: float):
-        self.p, self.cycle, self.dt = plant, cycle, dt
-        self.i = {n: plant.output_index(n) for n in self.READS}
-        self._read = operator.itemgetter(*self.i.values())
-        y = plant.outputs()
-        self.soc0 = self.soc_min = self.soc_max = float(y[self.i["battery_soc"]])
-        self.sq_err = self.n = 0.0
-        self.e_braking = self.e_regen = self.fuel = self.engine_time = 0.0
-        self.limit_excess = 0.0
-
-    def update(self, t: float, y: list[float]) -> None:
-        (
-            v,
-            soc,
-            volts,
-            amps,
-            wheel_torque,
-            wheel_speed,
-            fuel,
-            te,
-            te_max,
-            we,
-            t1,
-            t1_max,
-            t1_min,
-            t2,
-            t2_max,
-            t2_min,
-        ) = self._read(y)
-        dt = self.dt
-        if self.cycle is not None:
-            err = v - self.cycle.speed(t)
-            self.sq_err += err * err
-            self.n += 1
-        if soc < self.soc_min:
-            self.soc_min = soc
-        elif soc > self.soc_max:
-            self.soc_max = soc
-        p_wheel = wheel_torque * wheel_speed
-        if p_wheel < 0.0:  # the vehicle is being braked: how much of it reaches the battery
-            self.e_braking -= p_wheel * dt
-            if amps < 0.0:
-                self.e_regen -= volts * amps * dt
-        self.fuel += fuel * dt
-        if te > 0:
-            self.engine_time += dt
-        engine = 0.0 if we < 40.0 else te - te_max  # below 40 rad/s the starter adds torque
-        excess = max(engine, t1 - t1_max, t1_min - t1, t2 - t2_max, t2_min - t2)
-        if excess > self.limit_excess:
-            self.limit_excess = excess
-
-    def summary(self) -> dict:
-        y = self.p.outputs()
-        soc = float(y[self.i["battery_soc"]])
-        return {
-            "speed_rms_error_kmh": 3.6 * math.sqrt(self.sq_err / self.n) if self.n else None,
-            "soc_start": self.soc0,
-            "soc_end": soc,
-            "soc_min": self.soc_min,
-            "soc_max": self.soc_max,
-            "braking_energy_kJ": self.e_braking / 1e3,
-            "regenerated_energy_kJ": self.e_regen / 1e3,
-            "regeneration_share": self.e_regen / self.e_braking if self.e_braking else None,
-            "fuel_kg": self.fuel,
-            "engine_on_s": self.engine_time,
-            "distance_km": float(y[self.p.output_index("distance")]) / 1e3,
-            "torque_limit_excess_Nm": float(self.limit_excess),
-        }

@@ -7,6 +7,7 @@
     seed = 1                  # every random number of the run comes from it
     noise = true              # sensor noise, variance 0.6 % of the signal's square
     grade = 0.0               # road grade, rad
+    dbc = "my.dbc"            # the bus, default: the testbed's dbc/rbs.dbc
 
     faults = ["F9:onset=100"] # faults of Table 2 by name, with parameters (`rbs faults`)
 
@@ -28,7 +29,20 @@ from cosim.errors import ConfigError
 from scenarios.cycles import Cycle, load_cycle
 
 SCENARIO_DIR = Path(__file__).resolve().parent
-FIELDS = {"name", "cycle", "duration", "dt", "seed", "noise", "grade", "parameters", "faults"}
+#: The testbed's bus: Table 1 of the paper and what closes the loop (see the README).
+VEHICLE_DBC = SCENARIO_DIR.parent / "dbc" / "rbs.dbc"
+FIELDS = {
+    "name",
+    "cycle",
+    "duration",
+    "dt",
+    "seed",
+    "noise",
+    "grade",
+    "parameters",
+    "faults",
+    "dbc",
+}
 
 
 @dataclass
@@ -45,6 +59,7 @@ class Scenario:
     parameters: dict[str, float] = field(default_factory=dict)
     faults: list[str] = field(default_factory=list)  # NAME[:param=value,...], see rbs faults
     source: Path | None = None
+    dbc: Path = VEHICLE_DBC
 
     @property
     def n_ticks(self) -> int:
@@ -56,6 +71,7 @@ class Scenario:
         d = asdict(self)
         d["cycle"] = self.cycle.name
         d["source"] = str(self.source) if self.source else None
+        d["dbc"] = str(self.dbc)
         return d
 
     def replace(self, **changes) -> Scenario:
@@ -133,7 +149,7 @@ def load_scenario(spec: str | Path) -> Scenario:
     if not isinstance(noise, bool):
         raise ConfigError(f"{path}: field 'noise': must be true or false, got {noise!r}")
     scenario = Scenario(
-        name=str(data.get("name", path.stem)),
+        name=run_name(str(data.get("name", path.stem)), f"{path}: field 'name'"),
         cycle=cycle,
         duration=_number(path, "duration", data.get("duration", cycle.duration), positive=True),
         dt=_number(path, "dt", data.get("dt", 0.01), positive=True),
@@ -143,9 +159,33 @@ def load_scenario(spec: str | Path) -> Scenario:
         parameters={k: _number(path, f"parameters.{k}", v) for k, v in params.items()},
         faults=faults,
         source=path,
+        dbc=_dbc(path, data.get("dbc")),
     )
     if abs(round(0.1 / scenario.dt) * scenario.dt - 0.1) > 1e-12:
         raise ConfigError(
             f"{path}: field 'dt': must divide the 0.1 s sampling period, got {scenario.dt}"
         )
     return scenario
+
+
+def _dbc(path: Path, value: Any) -> Path:
+    if value is None:
+        return VEHICLE_DBC
+    if not isinstance(value, str) or not value:
+        raise ConfigError(f"{path}: field 'dbc': must be the path of a DBC file, got {value!r}")
+    dbc = path.parent / value
+    if not dbc.is_file():
+        raise ConfigError(f"{path}: field 'dbc': no such file {dbc}")
+    return dbc
+
+
+def run_name(name: str, where: str) -> str:
+    """A scenario's name as it becomes a folder name (runs/NAME): one path component, not
+    empty, not '.' or '..'."""
+    bad = not name or name in (".", "..") or any(c in name for c in "/\\\0")
+    if bad or name != name.strip() or len(name.encode()) > 200:
+        raise ConfigError(
+            f"{where}: must be a plain name (no path separators, not empty, at most 200 bytes), "
+            f"got {name!r}"
+        )
+    return name

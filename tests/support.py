@@ -28,3 +28,11 @@ def beside_live_run(run_args: list[str], tool_args: list[str], out_dir, timeout:
     finally:
         run.terminate()  # the scheduler then ends its node processes too
         run.wait(timeout=30)
+
+
+def vehicle_db():
+    """The testbed's bus, as the runs load it."""
+    from cosim.codec import load_file
+    from scenarios.scenario import VEHICLE_DBC
+
+    return load_file(VEHICLE_DBC)

@@ -12,8 +12,8 @@ import pyarrow.parquet as pq
 import pytest
 from support import rbs_cmd
 
+from cosim.bus import BusSpec
 from cosim.multiproc import free_ports
-from cosim.run import BusSpec
 from scenarios.run import NODES, run
 from scenarios.scenario import load_scenario
 
@@ -87,6 +87,7 @@ def test_traces_are_readable_by_python_can(reference):
         "signals.parquet",
         "truth.parquet",
         "faults.json",
+        "plan.json",
     }
 
 
@@ -228,4 +229,8 @@ def test_an_interrupted_run_leaves_no_half_written_file(tmp_path):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in err
     assert json.loads((tmp_path / "manifest.json").read_text())["complete"] is False
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["faults.json", "manifest.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "faults.json",
+        "manifest.json",
+        "plan.json",
+    ]

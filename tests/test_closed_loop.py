@@ -47,7 +47,12 @@ def test_run_folder(nominal):
     assert table.schema.field("Vehicle_Speed").metadata[b"unit"] == b"m/s"
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["complete"] is True
-    assert set(manifest["files"]) == {"signals.parquet", "truth.parquet", "faults.json"}
+    assert set(manifest["files"]) == {
+        "signals.parquet",
+        "truth.parquet",
+        "faults.json",
+        "plan.json",
+    }
     assert json.loads((out / "faults.json").read_text()) == [] and manifest["faults"] == []
     assert manifest["fmu_sha256"] and manifest["versions"]["python-can"]
     speed = table.column("Vehicle_Speed").to_numpy()

@@ -6,10 +6,12 @@ import cantools
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support import vehicle_db
 
-from cosim.codec import DEFAULT_DBC, FrameCodec, load
+from cosim.codec import FrameCodec
+from scenarios.scenario import VEHICLE_DBC as DEFAULT_DBC
 
-DB = load()
+DB = vehicle_db()
 CANTOOLS = cantools.database.load_file(str(DEFAULT_DBC))
 
 

@@ -20,7 +20,7 @@ import yaml
 from support import rbs_cmd
 
 from cosim.multiproc import free_ports
-from scenarios.references import rate_thresholds
+from scenarios.nominal import rate_thresholds
 from scenarios.run import NODES, run
 from scenarios.scenario import load_scenario
 

@@ -5,8 +5,9 @@ import math
 
 import cantools
 import pytest
+from support import vehicle_db
 
-from cosim.codec import DEFAULT_DBC, load
+from scenarios.scenario import VEHICLE_DBC as DEFAULT_DBC
 
 DB = cantools.database.load_file(str(DEFAULT_DBC))
 
@@ -70,9 +71,6 @@ def test_message_id_table_five_messages_on_eight_ids():
 
 def test_every_periodic_frame_has_a_cycle_time_and_an_alive_counter():
     for m in DB.messages:
-        if m.name.startswith("Sim_"):
-            assert m.send_type == "Event"
-            continue
         assert m.cycle_time and m.cycle_time % 10 == 0, m.name
         counter = m.get_signal_by_name(f"{m.name}_Counter")
         assert counter.length == 8 and counter.maximum == 255
@@ -82,7 +80,7 @@ def test_every_periodic_frame_has_a_cycle_time_and_an_alive_counter():
 
 
 def test_monitored_signals_s1_to_s25_each_once():
-    numbers = [n for n, _, _ in load().monitored_signals()]
+    numbers = [n for n, _, _ in vehicle_db().monitored_signals()]
     assert numbers == list(range(1, 26))
 
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from support import rbs_cmd
 
-from diagnosis.dataset import load_dataset
 from diagnosis.evaluation import Result, paired_tests, splits
-from diagnosis.report import table4_study, transfer_study
-from scenarios.matrix import plan, run_matrix
+from studies.dataset import load_dataset
+from studies.matrix import plan, run_matrix
+from studies.report import table4_study, transfer_study
 
 FAULTS = ["F3", "F7", "F9", "F12", "F14", "F15"]  # faults that show within 100 s
 ONSET, DURATION = 20.0, 300.0

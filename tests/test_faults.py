@@ -10,10 +10,10 @@ import can
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from support import vehicle_db
 
-from cosim.codec import load
+from cosim.bus import BusSpec
 from cosim.errors import ConfigError
-from cosim.run import BusSpec
 from faults.catalog import CATALOG, make
 from scenarios.run import run
 from scenarios.scenario import load_scenario
@@ -24,7 +24,7 @@ ONSET = 7.0
 BASE = load_scenario("profile2").replace(
     duration=16.0, noise=False, parameters={"battery_soc_init": 0.5}
 )
-DB = load()
+DB = vehicle_db()
 NETWORK = {"F9", "F10", "F11", "F12", "F15", "F16", "F17"}
 
 

@@ -24,7 +24,7 @@ def test_a_plain_pip_install_runs(tmp_path):
     assert out.returncode == 0, out.stderr
     env = {**os.environ, "PYTHONPATH": str(site)}  # before this checkout's editable install
     where = subprocess.run(
-        [sys.executable, "-c", "import cosim.codec as c; print(c.DEFAULT_DBC)"],
+        [sys.executable, "-c", "import scenarios.scenario as s; print(s.VEHICLE_DBC)"],
         capture_output=True,
         text=True,
         env=env,

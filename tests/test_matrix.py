@@ -12,8 +12,8 @@ import pytest
 from support import rbs_cmd
 
 from cosim.errors import ConfigError
-from diagnosis.dataset import load_dataset
-from scenarios.matrix import plan, run_matrix
+from studies.dataset import load_dataset
+from studies.matrix import plan, run_matrix
 
 FAULTS = ["F2:onset=10", "F9:onset=10"]
 
@@ -76,11 +76,11 @@ def test_a_killed_matrix_resumes_and_ends_as_if_never_stopped(pooled, tmp_path):
     )
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
-    while not list(out.glob("runs/*/done.json")) and time.monotonic() < deadline:
+    while not list(out.glob("cases/*.json")) and time.monotonic() < deadline:
         time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     proc.wait(timeout=60)
-    done = len(list(out.glob("runs/*/done.json")))
+    done = len(list(out.glob("cases/*.json")))
     assert 1 <= done < 6
     assert json.loads((out / "dataset.json").read_text())["complete"] is False
     with pytest.raises(ConfigError, match="incomplete"):
@@ -99,7 +99,7 @@ def test_a_failing_case_is_named_and_the_others_finish(tmp_path):
     bad = p.cases[2].name
     assert record["failed"] == [bad]
     assert any(f"case {bad} failed" in r and "wheel_radius" in r for r in reports)
-    assert (tmp_path / "runs" / p.cases[1].name / "done.json").exists()
+    assert (tmp_path / "cases" / f"{p.cases[1].name}.json").exists()
     assert not record["complete"]
 
 

@@ -4,14 +4,14 @@ timeouts; silent on nominal runs, alarming on the network faults."""
 import json
 
 import pytest
+from support import vehicle_db
 
-from cosim.codec import load
-from diagnosis.monitor import BusMonitor
-from scenarios.references import rate_thresholds
+from diagnosis.online.monitor import BusMonitor
+from scenarios.nominal import rate_thresholds
 from scenarios.run import run
 from scenarios.scenario import load_scenario
 
-DB = load()
+DB = vehicle_db()
 ONSET = 5.0
 
 

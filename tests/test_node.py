@@ -5,15 +5,23 @@ import can
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support import vehicle_db
 
-from cosim.codec import load
-from cosim.lockstep import canonical, drain
-from cosim.node import Hook, Inputs, Node, NodeContext, NodeRuntime, rx_filters
+from cosim.bus import BusSpec
+from cosim.frames import canonical, rx_filters
+from cosim.lockstep import drain
+from cosim.node import Hook, Inputs, Node, NodeContext
 from cosim.recorder import Recorder
-from cosim.registry import node_classes
-from cosim.run import BusSpec
+from cosim.runtime import NodeRuntime
+from ecus.bcu import BatteryCU
+from ecus.brake_cu import BrakeCU
+from ecus.common import Calibration
+from ecus.driver import Driver
+from ecus.engine_ecu import EngineECU
+from ecus.motor_cu import Motor1CU, Motor2CU
+from ecus.ptc import PowertrainController
 
-DB = load()
+DB = vehicle_db()
 
 
 class Talker(Node):
@@ -164,9 +172,18 @@ FRAMES = st.builds(
 @given(st.lists(FRAMES, max_size=30))
 def test_random_frames_never_crash_a_node_or_the_logger(frames):
     """Any IDs, DLCs and payloads into every ECU and the logger: bad ones are counted."""
-    nodes = [cls() for name, cls in node_classes().items() if name != "plant"]
-    nodes.append(Recorder(DB, 20))
-    ctx = NodeContext(dt=0.01, seed=0, scenario=type("S", (), {"cycle": _Flat()})())
+    cal = Calibration()
+    nodes = [
+        Driver(_Flat(), cal),
+        PowertrainController(cal),
+        BatteryCU(cal),
+        EngineECU(),
+        Motor1CU(),
+        Motor2CU(),
+        BrakeCU(cal),
+        Recorder(DB, 20),
+    ]
+    ctx = NodeContext(dt=0.01, seed=0, db=DB)
     for node in nodes:
         rt = NodeRuntime(node, DB, _Sink(), 0.01)
         rt.start(ctx)

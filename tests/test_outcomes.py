@@ -4,17 +4,17 @@ torque demand of a run whose wheels are heavier than built (F8); the tests made 
 
 import numpy as np
 import pytest
+from support import vehicle_db
 
-from cosim.codec import load
+from cosim.measurement import noise_copy
 from diagnosis import outcomes
 from diagnosis.features import ACCELERATION, REFERENCE, RESIDUALS, acceleration, rows
 from diagnosis.outcomes import Coupling, coupling
-from diagnosis.residuals import noise_copy
-from scenarios.references import reference
+from scenarios.nominal import reference
 from scenarios.run import run
 from scenarios.scenario import load_scenario
 
-NAMES = [name for _, name, _ in load().monitored_signals()]
+NAMES = [name for _, name, _ in vehicle_db().monitored_signals()]
 
 
 def patterns(ref: np.ndarray, residuals: np.ndarray) -> tuple[np.ndarray, tuple]:

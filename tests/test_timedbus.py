@@ -9,8 +9,9 @@ import pyarrow.parquet as pq
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support import vehicle_db
 
-from cosim.codec import load
+from cosim.bus import BusSpec
 from cosim.errors import ConfigError
 from cosim.framebits import (
     arbitration_key,
@@ -19,16 +20,14 @@ from cosim.framebits import (
     unstuffed_bits,
     worst_case_bits,
 )
-from cosim.node import make_frame
-from cosim.recorder import CONTROL
-from cosim.run import BusSpec
+from cosim.frames import make_frame
 from cosim.timedbus import TimedBus, dbc_load
-from diagnosis.monitor import BusMonitor
-from scenarios.references import rate_thresholds
+from diagnosis.online.monitor import BusMonitor
+from scenarios.nominal import rate_thresholds
 from scenarios.run import run
 from scenarios.scenario import load_scenario
 
-DB = load()
+DB = vehicle_db()
 
 # -- frame lengths -----------------------------------------------------------------------
 
@@ -288,7 +287,7 @@ def test_at_nominal_load_the_timed_bus_gives_the_ideal_bus_results(nominal):
 
 def test_nominal_bus_load_is_the_dbc_load(nominal):
     bus = nominal["timed_result"].summary["bus"]
-    low, high = dbc_load(DB, 500_000, skip=CONTROL)
+    low, high = dbc_load(DB, 500_000)
     assert 0.40 < low < bus["load"] < high < 0.55
     # the DBC's cycle times with the frames' measured lengths give the load measured
     from_dbc = sum(

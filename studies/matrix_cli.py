@@ -4,10 +4,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
-from scenarios.matrix import NOISE_COPIES, PROFILES
+import numpy as np
+import pywt
+from tqdm import tqdm
+
+from cosim.files import atomic_write
+from diagnosis.features import LEVEL, WAVELET
+from scenarios.nominal import residual_thresholds
+from scenarios.scenario import load_scenario
+from studies.dataset import ARRAYS, Dataset, load_dataset
+from studies.figures import figures
+from studies.matrix import NOISE_COPIES, PROFILES, plan, random_pairs, run_matrix
+from studies.scoring import score, summary, table
 
 
 def add_matrix_command(sub: argparse._SubParsersAction) -> None:
@@ -96,17 +108,6 @@ def add_matrix_arguments(
 
 
 def run_matrix_command(args: argparse.Namespace) -> int:
-    import os
-
-    from tqdm import tqdm
-
-    from diagnosis.dataset import load_dataset
-    from diagnosis.figures import figures
-    from diagnosis.scoring import score, summary, table
-    from scenarios.matrix import plan, random_pairs, run_matrix
-    from scenarios.references import residual_thresholds
-    from scenarios.scenario import load_scenario
-
     faults = random_pairs(args.random_pairs, args.seed) if args.random_pairs else args.faults
     p = plan(
         args.profiles,
@@ -141,25 +142,33 @@ def run_matrix_command(args: argparse.Namespace) -> int:
         return 1
     print(f"matrix done in {record['wall_time']:.1f} s")
     ds = load_dataset(args.out)
-    size = ds.X.nbytes
+    print(sizes_text(ds))
+    detection(ds, args.profiles, args.duration)
+    return 0
+
+
+def sizes_text(ds: Dataset) -> str:
+    """The data set's size, as the paper gives it, against its reductions."""
     i, j, k = ds.X.shape
-    disk = sum(f.stat().st_size for f in (args.out / "dataset.zarr").rglob("*") if f.is_file())
-    print(
+    disk = sum(f.stat().st_size for f in (ds.path / ARRAYS).rglob("*") if f.is_file())
+    details = len(pywt.wavedec(np.zeros(k), WAVELET, level=LEVEL)[1])
+    return (
         f"X: {i} x {j} x {k} = {i * j * k * 8 / 1e6:.1f} MB as float64 "
-        f"({size / 1e6:.1f} MB float32 in memory, {disk / 1e6:.1f} MB compressed on disk); "
-        f"reduced to 4 MPLS scores a pattern: {i * 4 * 8 / 1e3:.1f} KB; db2 level-6 details: "
-        f"{i * j * 221 * 8 / 1e6:.1f} MB"
+        f"({ds.X.nbytes / 1e6:.1f} MB float32 in memory, {disk / 1e6:.1f} MB compressed on "
+        f"disk); reduced to 4 MPLS scores a pattern: {i * 4 * 8 / 1e3:.1f} KB; {WAVELET} "
+        f"level-{LEVEL} details: {i * j * details * 8 / 1e6:.1f} MB"
     )
+
+
+def detection(ds: Dataset, profiles: list[str], duration: float | None) -> None:
+    """The bus monitor scored against the fault ledger (detection.json) and Figs. 13-15."""
     thresholds = {}
-    for spec in args.profiles:
+    for spec in profiles:
         s = load_scenario(spec)
-        thresholds[spec] = residual_thresholds(s.replace(duration=args.duration or s.duration))
+        thresholds[spec] = residual_thresholds(s.replace(duration=duration or s.duration))
     summ = summary(score(ds, thresholds))
     print(table(summ))
-    from cosim.files import atomic_write
-
-    with atomic_write(args.out / "detection.json") as f:
+    with atomic_write(ds.path / "detection.json") as f:
         json.dump(summ, f, indent=1)
-    for path in figures(ds, thresholds, args.out / "figures"):
+    for path in figures(ds, thresholds, ds.path / "figures"):
         print(f"wrote {path}")
-    return 0

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from diagnosis.dataset import Dataset
 from diagnosis.residuals import statistic
+from studies.dataset import Dataset
 
 
 def _rates(run: Path, message: str) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:

@@ -13,8 +13,8 @@ import numpy as np
 from cosim.errors import ConfigError
 from cosim.files import atomic_write
 from diagnosis import evaluation as ev
-from diagnosis.dataset import Dataset
 from diagnosis.features import layout_of, pattern_matrix
+from studies.dataset import Dataset
 
 NOTE = (
     "Ours: 5x2 cross-validation, stratified by class, the same ten folds for every method; "

@@ -5,9 +5,17 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
-from scenarios.matrix_cli import add_matrix_arguments, run_matrix_command
+from tqdm import tqdm
+
+from cosim.errors import ConfigError
+from diagnosis.features import layout_of
+from studies.apply import apply_model, save_model
+from studies.dataset import load_dataset
+from studies.matrix_cli import add_matrix_arguments, run_matrix_command
+from studies.report import pick, table4_study, transfer_study
 
 
 def add_diagnose_command(sub: argparse._SubParsersAction) -> None:
@@ -51,13 +59,7 @@ def add_diagnose_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _diagnose(args: argparse.Namespace) -> int:
-    from cosim.errors import ConfigError
-    from diagnosis.dataset import load_dataset
-    from diagnosis.report import transfer_study
-
     if args.model:
-        from scenarios.apply import apply_model
-
         if not args.dataset:
             raise ConfigError("--model: name the run folders to diagnose")
         for run in args.dataset:
@@ -76,8 +78,6 @@ def _diagnose(args: argparse.Namespace) -> int:
         raise ConfigError("name one data set (made by rbs matrix)")
     ds = load_dataset(args.dataset[0])
     if args.save_model:
-        from scenarios.apply import save_model
-
         print(save_model(ds, args.methods, args.save_model))
         return 0
     out = args.out or args.dataset[0] / "diagnosis"
@@ -86,11 +86,6 @@ def _diagnose(args: argparse.Namespace) -> int:
 
 
 def table4_text(ds, out: Path, methods=None, seed: int = 0) -> str:
-    from tqdm import tqdm
-
-    from diagnosis.features import layout_of
-    from diagnosis.report import pick, table4_study
-
     n = len(pick(methods, layout_of(ds))) * 10
     bar = tqdm(total=n, unit="fit", disable=not sys.stderr.isatty(), desc="5x2cv")
     try:
@@ -115,10 +110,6 @@ def add_reproduce_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    import time
-
-    from diagnosis.dataset import load_dataset
-
     started = time.monotonic()
     code = run_matrix_command(args)
     if code:

@@ -5,21 +5,28 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import joblib
 import numpy as np
+import pyarrow.parquet as pq
 
 from cosim.errors import ConfigError
 from cosim.files import atomic_write
+from cosim.measurement import noise_copy
+from cosim.runfolder import MANIFEST
+from diagnosis.features import RATES, RESIDUALS, layout_of, pattern_matrix, pattern_rows
+from diagnosis.online.monitor import ALARMS, counter_alarms
+from diagnosis.online.monitor import RATES as RATES_FILE
+from faults.catalog import CATALOG
+from scenarios.nominal import reference
+from scenarios.plan import scenario_of
+from scenarios.run import PLAN
+from studies.report import pick
 
 DEFAULT_METHOD = "Signature + SVM"
 
 
 def save_model(ds, methods, path: Path) -> str:
     """Fits one method on every pattern of ``ds`` and saves it with what applying it needs."""
-    import joblib
-
-    from diagnosis.features import layout_of, pattern_matrix
-    from diagnosis.report import pick
-
     names = methods or [DEFAULT_METHOD]
     if len(names) != 1:
         raise ConfigError("--save-model: name one method with --methods")
@@ -43,27 +50,12 @@ def pattern(run: Path, layout, signals, messages) -> np.ndarray:
     scenario, its message counts (the bus monitor's rates.parquet), the reference and its
     acceleration. A run whose loop had no sensor noise gets one noise copy, as the data set's
     patterns do; the alive-counter alarms come from its alarms.json."""
-    import pyarrow.parquet as pq
-
-    from diagnosis.features import RATES, RESIDUALS, pattern_rows
-    from diagnosis.monitor import counter_alarms
-    from diagnosis.residuals import noise_copy
-    from scenarios.references import reference
-    from scenarios.scenario import load_scenario
-
-    manifest = run / "manifest.json"
-    if not manifest.exists():
-        raise ConfigError(f"{run}: not a finished run folder (no manifest.json)")
-    if not (run / "rates.parquet").exists():
-        raise ConfigError(f"{run}: no rates.parquet; run it with rbs run --monitor")
-    described = json.loads(manifest.read_text())["scenario"]
-    scenario = load_scenario(described["source"] or described["name"]).replace(
-        duration=described["duration"],
-        dt=described["dt"],
-        seed=described["seed"],
-        noise=described["noise"],
-        faults=[],
-    )
+    manifest = run / MANIFEST
+    if not manifest.exists() or not json.loads(manifest.read_text()).get("complete"):
+        raise ConfigError(f"{run}: not a finished run folder (no complete manifest.json)")
+    if not (run / RATES_FILE).exists():
+        raise ConfigError(f"{run}: no {RATES_FILE}; run it with rbs run --monitor")
+    scenario = scenario_of(json.loads((run / PLAN).read_text())).replace(faults=[])
     table = pq.read_table(run / "signals.parquet")
     x = np.column_stack([table.column(s).to_numpy() for s in signals])
     if not scenario.noise:
@@ -73,12 +65,12 @@ def pattern(run: Path, layout, signals, messages) -> np.ndarray:
     k, w = sizes[RESIDUALS][1], sizes[RATES][1]
     if len(ref) != k or len(x) < k:
         raise ConfigError(f"{run}: {len(ref)} samples; the model was trained on {k}")
-    rates = pq.read_table(run / "rates.parquet")
+    rates = pq.read_table(run / RATES_FILE)
     counts = np.zeros((len(messages), w))
     for i, m in enumerate(messages):
         c = rates.column(m).to_numpy()[:w]
         counts[i, : len(c)] = c
-    alarms = json.loads((run / "alarms.json").read_text())
+    alarms = json.loads((run / ALARMS).read_text())
     counters = counter_alarms(alarms, messages, w)
     return pattern_rows(
         (x[:k] - ref).T[None], counts[None], counters[None], ref[None], signals, layout
@@ -86,10 +78,6 @@ def pattern(run: Path, layout, signals, messages) -> np.ndarray:
 
 
 def apply_model(path: Path, run: Path) -> str:
-    import joblib
-
-    from faults.catalog import CATALOG
-
     if not path.exists():
         raise ConfigError(f"--model {path}: no such file")
     bundle = joblib.load(path)

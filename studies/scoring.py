@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from diagnosis.dataset import Dataset
 from diagnosis.residuals import statistic
+from studies.dataset import Dataset
 
 
 @dataclass

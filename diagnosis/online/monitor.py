@@ -19,20 +19,19 @@ frames' timestamps: on the timed bus, when their EOF passed).
 from __future__ import annotations
 
 import contextlib
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
 
 import can
 import numpy as np
 
 from cosim.codec import Database
-from cosim.files import atomic_write
 from cosim.framebits import frame_bits
 from cosim.node import Inputs, Node, NodeContext
-from cosim.recorder import CONTROL
 from cosim.timedbus import DEFAULT_BITRATE
+
+ALARMS = "alarms.json"
+RATES = "rates.parquet"
 
 TIMEOUT_CYCLES = 3
 TIMEOUT_EVERY = 5  # ticks between two timeout checks
@@ -82,7 +81,7 @@ class BusMonitor(Node):
         self.db = db
         self.bitrate = bitrate or DEFAULT_BITRATE  # the ideal bus has none: load at the default
         self.heard = heard  # measure the load and lateness heard (a few µs a frame)
-        self.rx = tuple(c.name for c in db.codecs if c.name not in CONTROL)
+        self.rx = tuple(c.name for c in db.codecs)
         self.thresholds = dict(thresholds) if thresholds is not None else None
         self.tolerance = tolerance  # a share of slack on the thresholds (wall-clock windows)
         self.window = window
@@ -92,7 +91,7 @@ class BusMonitor(Node):
     def start(self, ctx: NodeContext) -> None:
         self.dt = ctx.dt
         self.per_window = round(self.window / ctx.dt)
-        self.out = ctx.options.get("out")
+        self.folder = ctx.folder
         self.streams = [_Stream(self.db.by_name[n]) for n in self.rx]
         self._std = {c.id: c for c in self.streams if not c.extended}
         self._ext = {c.id: c for c in self.streams if c.extended}
@@ -187,11 +186,9 @@ class BusMonitor(Node):
     def _alarm(self, t: float, test: str, message: str, detail: str) -> None:
         self.alarms.append(Alarm(round(t, 6), test, message, detail))
 
-    def _write_rates(self, path: Path) -> None:
+    def _write_rates(self) -> None:
         """rates.parquet: the frames of each message counted in each window (the window
         ending at ``time``), with Th_low and Th_high in the field metadata."""
-        from cosim.run import write_table
-
         windows = max((len(c) for c in self.seen.values()), default=0)
         columns = [
             (
@@ -203,7 +200,7 @@ class BusMonitor(Node):
             if len(counts) == windows
             for low, high in [self.thresholds.get(name, ("", ""))]
         ]
-        write_table(path, (np.arange(windows) + 1) * self.window, columns)
+        self.folder.write_table(RATES, (np.arange(windows) + 1) * self.window, columns)
 
     def learned(self) -> dict[str, tuple[int, int]]:
         """Th_low and Th_high of every message that was on the bus, from the windows seen
@@ -215,10 +212,9 @@ class BusMonitor(Node):
         }
 
     def finish(self) -> dict:
-        if self.out is not None and self.thresholds is not None:
-            with atomic_write(Path(self.out) / "alarms.json") as f:
-                json.dump([a.__dict__ for a in self.alarms], f, indent=1)
-            self._write_rates(Path(self.out) / "rates.parquet")
+        if self.folder is not None and self.thresholds is not None:
+            self.folder.write_json(ALARMS, [a.__dict__ for a in self.alarms])
+            self._write_rates()
         first: dict[str, float] = {}
         for a in self.alarms:
             first.setdefault(a.test, a.time)
@@ -243,54 +239,3 @@ def counter_alarms(alarms, messages: list[str], windows: int) -> np.ndarray:
         if a["test"] == "counter" and a["message"] in row:
             out[row[a["message"]], min(int(a["time"]), windows - 1)] = 1
     return out
-
-
-def watch(
-    bus: can.BusABC,
-    monitor: BusMonitor,
-    dt: float = 0.01,
-    speed: float = 1.0,
-    duration: float | None = None,
-    out=None,
-    timeout: float | None = None,
-) -> None:
-    """Runs ``monitor`` on a live bus by the wall clock, from the bus's first frame
-    (``speed`` simulated seconds per second, as the run's --realtime), printing each alarm as
-    it is raised, for ``duration`` seconds or until the bus has been quiet for ``timeout``
-    seconds; the monitor should allow some ``tolerance`` for the clock's jitter. The clock
-    stands still while the whole bus is silent (a run that ended or stalls), so that the end
-    of a run is not an alarm of every message."""
-    import sys
-    import time
-
-    from cosim.live import Quiet
-
-    out = out or sys.stdout
-    quiet = Quiet(timeout)
-    inputs = Inputs(dt)
-    monitor.start(NodeContext(dt=dt, seed=0))
-    begun = time.monotonic()
-    frame = None
-    while frame is None:  # the clock starts with the bus
-        if duration is not None and time.monotonic() - begun > duration:
-            return
-        frame = bus.recv(timeout=0.5)
-    start, tick, shown, last = time.monotonic(), 0, 0, 0
-    quiet.heard()
-    while (duration is None or time.monotonic() - begun < duration) and not quiet.over():
-        now_tick = min(int((time.monotonic() - start) * speed / dt), last + 1)
-        while tick <= now_tick:
-            inputs.tick = tick
-            monitor.step(tick * dt, inputs)
-            tick += 1
-        if frame is not None:
-            quiet.heard()
-            last = tick
-            codec = monitor.db.by_id.get((frame.arbitration_id, frame.is_extended_id))
-            if codec is not None and codec.name in monitor.seen:
-                inputs.last_tick[codec.name] = tick
-                monitor.on_frame(tick, frame, None)
-        for alarm in monitor.alarms[shown:]:
-            print(alarm.line(), file=out, flush=True)
-        shown = len(monitor.alarms)
-        frame = bus.recv(timeout=dt / speed)

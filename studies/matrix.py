@@ -1,0 +1,236 @@
+"""The scenario matrix: the paper's data set (Section IV), generated in parallel and resumable.
+
+The default is the paper's: Profiles 1 and 2 x 17 cases (nominal and F2..F17) x 1400 s,
+then noise copies of each run (sensor noise of variance 0.6 % of the signal's square,
+SNR 22.2 dB): 34 runs x 6 copies = 204 patterns. As in the paper, the closed loop runs on
+noise-free sensors and the noise is added to the recorded signals. Unlike the paper, whose
+204 are each run itself plus 5 noisy copies, every pattern here carries the noise (the run
+without noise stays in its run folder): one kind of data throughout, so that a threshold or
+a classifier learned on some patterns is tested on patterns like them.
+
+`studies.dataset` says what the data set folder holds; `studies.cases` what a case is and
+how it is marked done. Killed at any moment, a rerun does the cases that are not done and
+nothing else.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cosim.bus import BusSpec
+from cosim.codec import load_file
+from cosim.errors import ConfigError
+from cosim.measurement import noise_copy
+from diagnosis.online.monitor import BusMonitor, counter_alarms
+from faults.catalog import CATALOG, make, split
+from faults.script import parse_values
+from scenarios.nominal import rate_thresholds, reference
+from scenarios.run import run
+from scenarios.scenario import load_scenario
+from studies import cases as records
+from studies import dataset
+from studies.cases import NOMINAL, Case, case_seed
+from studies.executor import Executor
+
+PROFILES = ("profile1", "profile2")
+NOISE_COPIES = 6  # patterns a run
+
+
+@dataclass
+class MatrixPlan:
+    """What a data set holds: its cases and how many noise copies of each."""
+
+    cases: list[Case]
+    noise_copies: int = NOISE_COPIES
+    trace: bool = False
+
+    @property
+    def patterns(self) -> int:
+        return len(self.cases) * self.noise_copies
+
+    def key(self) -> str:
+        spec = json.dumps(
+            [dataset.FORMAT, [asdict(c) for c in self.cases], self.noise_copies], sort_keys=True
+        )
+        return hashlib.sha256(spec.encode()).hexdigest()[:16]
+
+
+def plan(
+    profiles: Sequence[str] = PROFILES,
+    faults: Sequence[str] | None = None,
+    noise_copies: int = NOISE_COPIES,
+    duration: float | None = None,
+    severity: float | None = None,
+    onset: float | None = None,
+    seed: int = 0,
+    trace: bool = False,
+) -> MatrixPlan:
+    """The cases of a matrix: every profile x (nominal + every fault). ``severity`` and
+    ``onset`` are applied to every fault that does not set them itself."""
+    if faults is None:
+        faults = list(CATALOG)
+    specs = [
+        "+".join(_spec(part, severity, onset) for part in spec.split("+"))
+        for spec in faults
+        if spec != NOMINAL
+    ]
+    if noise_copies < 1:
+        raise ConfigError(f"--noise-copies must be 1 or more, got {noise_copies}")
+    cases = []
+    for profile in profiles:
+        load_scenario(profile)  # a bad profile fails here, naming it, before any work
+        for fault in [NOMINAL, *specs]:
+            cases.append(Case(profile, fault, duration, case_seed(profile, fault, seed)))
+    return MatrixPlan(cases, noise_copies, trace)
+
+
+def _spec(spec: str, severity: float | None, onset: float | None) -> str:
+    name, text = split(spec)
+    if name not in CATALOG:
+        raise ConfigError(f"--faults: unknown fault '{name}' (see rbs faults)")
+    params = parse_values(text, f"fault {name}")
+    if severity is not None:
+        params.setdefault("severity", severity)
+    if onset is not None:
+        params.setdefault("onset", onset)
+    extra = ",".join(f"{k}={v:g}" for k, v in params.items())
+    spec = f"{name}:{extra}" if extra else name
+    make(spec)  # a bad parameter fails here, naming it
+    return spec
+
+
+def random_pairs(n: int, seed: int = 0, second_onset: float = 400.0) -> list[str]:
+    """``n`` distinct pairs of faults of Table 2, the second starting at ``second_onset``."""
+    import itertools
+
+    pairs = list(itertools.combinations(CATALOG, 2))
+    if not 0 < n <= len(pairs):
+        raise ConfigError(f"--random-pairs must be 1..{len(pairs)}, got {n}")
+    rng = np.random.default_rng(seed)
+    chosen = sorted(rng.choice(len(pairs), n, replace=False))
+    return [f"{pairs[i][0]}+{pairs[i][1]}:onset={second_onset:g}" for i in chosen]
+
+
+# -- one case: what a worker does ------------------------------------------------------------
+
+
+def run_case(out: Path, index: int, case: Case, noise_copies: int, trace: bool) -> dict:
+    """Runs one case into its run folder, writes its rows of the data set and marks it done.
+    Returns its record; raises on failure (the caller names the case)."""
+    scenario = case.scenario()
+    ref = reference(scenario)
+    db = load_file(scenario.dbc)
+    samples, messages, windows = dataset.layout(out)
+    # the ideal bus (the data set needs no bus timing, and runs faster on it); the monitor
+    # keeps to its tests
+    monitor = BusMonitor(db, rate_thresholds(scenario, None), bitrate=None, heard=False)
+    result = run(
+        scenario,
+        records.run_folder(out, case.name),
+        BusSpec(bitrate=None),
+        trace=trace,
+        observers=[monitor],
+    )
+    signals = result.signals
+    n = noise_copies  # case i has rows n i .. n i + n - 1, copy c drawn from seed (seed, c)
+    copies = [noise_copy(signals, np.random.default_rng([case.seed, c])) for c in range(n)]
+    x = np.stack([(c[:samples] - ref[:samples]).T for c in copies]).astype(np.float32)
+    counts = np.array([monitor.seen[m] for m in messages], dtype=np.int16)
+    jumps = counter_alarms(monitor.alarms, messages, windows)
+    dataset.write_case(out, index, x, counts, jumps)
+    record = {
+        "wall_time": round(result.wall_time, 3),
+        "alarms": [a.__dict__ for a in monitor.alarms],
+    }
+    records.mark_done(out, case.name, record)
+    return record
+
+
+def _safe(out: Path, index: int, case: Case, copies: int, trace: bool) -> tuple[int, dict | str]:
+    try:
+        return index, run_case(out, index, case, copies, trace)
+    except Exception:
+        return index, traceback.format_exc(limit=4)
+
+
+def _reference(profile: str, duration: float | None) -> np.ndarray:
+    s = load_scenario(profile)
+    return reference(s.replace(duration=duration or s.duration))
+
+
+# -- the whole matrix -----------------------------------------------------------------------
+
+
+def run_matrix(
+    out: Path,
+    p: MatrixPlan,
+    workers: int = 2,
+    scheduler: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    report: Callable[[str], None] = print,
+) -> dict:
+    """Runs every case of ``p`` not yet done into ``out``, on a local process pool of
+    ``workers`` or on the Dask cluster at ``scheduler``; returns the data set's record."""
+    out.mkdir(parents=True, exist_ok=True)
+    record = dataset.read_record(out)
+    if record is not None and record.get("plan") != p.key():
+        raise ConfigError(
+            f"{out}: holds a data set of another plan (cases, copies or durations differ); "
+            "use another --out or remove it"
+        )
+    started = time.monotonic()
+    with Executor(workers, scheduler) as submit:
+        if record is None or not (out / dataset.ARRAYS).exists():
+            _create(out, p, submit)
+        todo = [(i, c) for i, c in enumerate(p.cases) if not records.is_done(out, c.name)]
+        skipped = len(p.cases) - len(todo)
+        if skipped:
+            report(f"resuming: {skipped} of {len(p.cases)} cases already done")
+        failed: list[str] = []
+        done = skipped
+        tasks = [(out, i, c, p.noise_copies, p.trace) for i, c in todo]
+        for index, summary in submit.each(_safe, tasks):
+            done += 1
+            if isinstance(summary, str):
+                failed.append(p.cases[index].name)
+                report(f"case {p.cases[index].name} failed:\n{summary}")
+            if progress is not None:
+                progress(done, len(p.cases))
+    record = _write_record(out, p, complete=not failed, failed=failed)
+    record["wall_time"] = time.monotonic() - started
+    return record
+
+
+def _create(out: Path, p: MatrixPlan, submit: Executor) -> None:
+    """The data set's arrays, from the nominal reference of every profile."""
+    profiles = list(dict.fromkeys(c.profile for c in p.cases))
+    duration = p.cases[0].duration
+    refs = dict(zip(profiles, submit.map(_reference, profiles, duration), strict=True))
+    db = load_file(load_scenario(profiles[0]).dbc)
+    signals = [name for _, name, _ in db.monitored_signals()]
+    messages = list(BusMonitor(db).rx)
+    highest = max(int(n[1:]) for n in CATALOG)
+    dataset.create(out, p.cases, p.noise_copies, p.key(), refs, signals, messages, highest)
+    _write_record(out, p, complete=False, failed=[])
+
+
+def _write_record(out: Path, p: MatrixPlan, complete: bool, failed: list[str]) -> dict:
+    return dataset.write_record(
+        out,
+        {
+            "plan": p.key(),
+            "complete": complete,
+            "patterns": p.patterns,
+            "noise_copies": p.noise_copies,
+            "cases": [asdict(c) | {"name": c.name, "label": c.label} for c in p.cases],
+            "failed": failed,
+        },
+    )
