@@ -81,6 +81,9 @@ class BusSpec:
             ) from None
 
 
+#: The data port of a multi-process run where none is given (python-can's tools look here);
+#: its lockstep channel is on the port above it.
+DEFAULT_PORT = 43113
 DEFAULT_CHANNEL = {
     "rbs_local": "rbs",
     "virtual": "rbs",

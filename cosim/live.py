@@ -11,7 +11,6 @@ import can
 from cosim.bus import BusSpec
 from cosim.cli import from_env
 from cosim.errors import ConfigError
-from cosim.multiproc import enlarge_receive_buffer
 
 LIVE_BUSES = ("udp_multicast", "socketcan")
 
@@ -52,7 +51,7 @@ def open_live_bus(args: argparse.Namespace) -> tuple[can.BusABC, str]:
     spec = BusSpec(args.bus, args.channel, port=args.port)
     channel = spec.where
     bus = spec.open()
-    enlarge_receive_buffer(bus)  # a tool that falls behind for a moment loses no frame
+    _enlarge_receive_buffer(bus)  # a tool that falls behind for a moment loses no frame
     return bus, channel
 
 
@@ -73,3 +72,19 @@ class Quiet:
             and self.last is not None
             and time.monotonic() - self.last > self.timeout
         )
+
+
+def _enlarge_receive_buffer(bus: can.BusABC, size: int = 4 << 20) -> None:
+    """A bigger socket buffer for python-can's udp_multicast socket."""
+    import socket
+
+    sock = getattr(getattr(bus, "_multicast", None), "_socket", None)
+    if sock is None:
+        return
+    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if option is not None:
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, option, size)
+                return
+            except OSError:
+                continue

@@ -19,19 +19,22 @@ from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
-import can
 import numpy as np
 
-from cosim.bus import MULTI_PROCESS, BusSpec
+from cosim.bus import DEFAULT_PORT, MULTI_PROCESS, BusSpec
+from cosim.carriers import Inline, OnBus
+from cosim.channel import Endpoint
 from cosim.codec import Database
 from cosim.errors import ConfigError
 from cosim.frames import rx_filters
 from cosim.lockstep import run_in_process
-from cosim.multiproc import Control, Scheduler, data_filters
+from cosim.mirror import Mirror
 from cosim.node import Hook, Node, NodeContext
+from cosim.node_process import Outbox
 from cosim.recorder import Recorder
 from cosim.runfolder import RunFolder
 from cosim.runtime import NodeRuntime
+from cosim.scheduler import STARTUP, Scheduler
 from cosim.timedbus import TimedBus
 from cosim.traces import TRACE_SUFFIXES, TraceFile
 
@@ -57,9 +60,10 @@ class RunResult:
 class RunOptions:
     """How to run: the run folder and what the manifest says of the run (``record``),
     traces, pacing, progress, passive observers in this process (a live dump, the monitor),
-    the hooks of each node by name, trace comments, and for multi-process runs how to start
-    a node's process (``spawn``; None: the nodes are started elsewhere and the scheduler
-    waits for them) and the control channels."""
+    the hooks of each node by name, trace comments, and for multi-process runs the plan the
+    nodes are sent (``plan``, a record only the nodes read), the lockstep channel, how to
+    start a node's process (``spawn(name, index, run)``; None: the nodes are started
+    elsewhere and the scheduler waits ``startup`` seconds for them)."""
 
     folder: RunFolder | None = None
     record: dict[str, Any] = field(default_factory=dict)
@@ -69,8 +73,10 @@ class RunOptions:
     observers: Sequence[Node] = ()
     hooks: dict[str, list[Hook]] = field(default_factory=dict)
     markers: list[tuple[float, str]] = field(default_factory=list)  # trace comments (t, text)
-    spawn: Callable[[str, int], list[str]] | None = None
-    control: Control | None = None
+    plan: dict[str, Any] = field(default_factory=dict)
+    lockstep: Endpoint = field(default_factory=Endpoint)
+    spawn: Callable[[str, int, int], list[str]] | None = None
+    startup: float = STARTUP
 
 
 def execute(
@@ -120,40 +126,73 @@ def _run(
     wire: TimedBus | None,
 ) -> dict:
     """The run itself; returns the summary of the bus and of every node."""
-    buses: list[can.BusABC] = []
-    scheduler = None
+    if bus.interface in MULTI_PROCESS:
+        return _run_processes(db, nodes, local, ctx, n_ticks, bus, o)
+    buses = [bus.open(rx_filters(db, node.rx)) for node in [*nodes, *local]]
     try:
-        if bus.interface in MULTI_PROCESS:
-            if ctx.folder is None:
-                raise ConfigError(f"a run on {bus.interface} needs a run folder")
-            buses.append(bus.open(data_filters(db)))
-            control = o.control or Control()
-            scheduler = Scheduler([n.name for n in nodes], o.spawn, buses[0], control, ctx.dt)
-            runtimes = [NodeRuntime(n, db, buses[0], ctx.dt) for n in local]
-            scheduler.start()
-        else:
-            for node in [*nodes, *local]:
-                buses.append(bus.open(rx_filters(db, node.rx)))
-            ports = buses if wire is None else [wire.controller(b) for b in buses]
-            runtimes = [
-                NodeRuntime(n, db, p, ctx.dt, hooks=o.hooks.get(n.name, ()))
-                for n, p in zip([*nodes, *local], ports, strict=True)
-            ]
+        ports = buses if wire is None else [wire.controller(b) for b in buses]
+        runtimes = [
+            NodeRuntime(n, db, p, ctx.dt, hooks=o.hooks.get(n.name, ()))
+            for n, p in zip([*nodes, *local], ports, strict=True)
+        ]
         for rt in runtimes:
             rt.start(ctx)
-        if scheduler is not None:
-            scheduler.run(runtimes, n_ticks, o.realtime, o.progress)
-            summary = scheduler.summaries(ctx.folder)
-        else:
-            run_in_process(runtimes, n_ticks, o.realtime, o.progress, wire)
-            summary = {"bus": wire.summary(db)} if wire is not None else {}
+        run_in_process(runtimes, n_ticks, o.realtime, o.progress, wire)
+        summary = {"bus": wire.summary(db)} if wire is not None else {}
         summary.update({rt.node.name: rt.finish() for rt in runtimes})
         return summary
     finally:
-        if scheduler is not None:
-            scheduler.close()
         for b in buses:
             b.shutdown()
+
+
+def _run_processes(
+    db: Database,
+    nodes: Sequence[Node],
+    local: Sequence[Node],
+    ctx: NodeContext,
+    n_ticks: int,
+    bus: BusSpec,
+    o: RunOptions,
+) -> dict:
+    """One process per node, the logger and the observers here."""
+    if ctx.folder is None:
+        raise ConfigError(f"a run on {bus.interface} needs a run folder")
+    carrier, mirror = _carrier(db, bus)
+    names = [n.name for n in nodes]
+    scheduler = Scheduler(
+        names, o.plan, o.lockstep, carrier, ctx.dt, o.spawn, o.startup, mirror=mirror
+    )
+    why = ""
+    try:
+        runtimes = [NodeRuntime(n, db, Outbox(), ctx.dt) for n in local]
+        for rt in runtimes:
+            rt.start(ctx)
+        scheduler.start()
+        scheduler.step(runtimes, n_ticks, o.realtime, o.progress)
+        summary: dict = {"pace": scheduler.pace}
+        for i, report in sorted(scheduler.summaries().items()):
+            summary[names[i]] = report["summary"]
+            for file in report["files"]:
+                ctx.folder.adopt(file)
+        summary.update({rt.node.name: rt.finish() for rt in runtimes})
+        return summary
+    except BaseException as exc:
+        why = str(exc) or type(exc).__name__
+        raise
+    finally:
+        scheduler.close(why)
+        carrier.close()
+        if mirror is not None:
+            mirror.close()
+
+
+def _carrier(db: Database, bus: BusSpec):
+    """How the frames travel between the processes, and the copy for python-can's tools."""
+    if bus.interface == "udp_multicast":
+        return Inline(), Mirror(bus.where, bus.port or DEFAULT_PORT)
+    known = [(c.frame_id, c.is_extended) for c in db.codecs]
+    return OnBus(bus.open(), known, bus.where), None
 
 
 def _open_traces(folder: RunFolder | None) -> list[TraceFile]:

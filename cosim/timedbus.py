@@ -37,9 +37,18 @@ from cosim.frames import make_frame
 DEFAULT_BITRATE = 500_000
 DEFAULT_TX_BUFFERS = 32
 
-# one statistics row per arbitration key
-_FRAMES, _BITS, _LATENCY, _LATENCY_MAX, _DELAYED, _DROPPED = range(6)
 _first = itemgetter(0)
+
+
+class Stats:
+    """The statistics of one arbitration key: frames delivered, their bits, latency (sum and
+    maximum, in bits), frames delivered after their tick, frames dropped at a full queue."""
+
+    __slots__ = ("frames", "bits", "latency", "latency_max", "delayed", "dropped")
+
+    def __init__(self):
+        self.frames = self.bits = self.delayed = self.dropped = 0
+        self.latency = self.latency_max = 0.0
 
 
 class TxQueue:
@@ -48,7 +57,7 @@ class TxQueue:
 
     __slots__ = ("held", "row", "bus")
 
-    def __init__(self, row: list, bus: can.BusABC):
+    def __init__(self, row: Stats, bus: can.BusABC):
         self.held, self.row, self.bus = 0, row, bus
 
 
@@ -81,7 +90,7 @@ class Controller:
         if queue is None:
             queue = self.queues[key] = TxQueue(self.wire.row(key), self.bus)
         if queue.held >= self._depth:
-            queue.row[_DROPPED] += 1
+            queue.row.dropped += 1
             return
         queue.held += 1
         self._queued.append((key, msg, queue, self.wire.tick))
@@ -121,17 +130,19 @@ class TimedBus:
         self.pending: list[tuple] = []  # the same, waiting for the bus, in arbitration order
         self.on_wire: tuple | None = None  # (entry, EOF, bits): its EOF is in a later tick
         self.free_at = 0.0  # bus time, in bits, when the wire is next idle
-        self.stats: dict[int, list] = {}
+        self.stats: dict[int, Stats] = {}
         self.window_bits: list[float] = []  # the bits the bus was busy in each window
         self.overhang = 0.0  # bits of the last frame past the end of the last tick
 
     def controller(self, bus: can.BusABC) -> Controller:
         return Controller(self, bus)
 
-    def row(self, key: int) -> list:
-        """The statistics of an arbitration key: frames, bits, latency (sum and maximum,
-        in bits), delayed, dropped."""
-        return self.stats.setdefault(key, [0, 0, 0.0, 0.0, 0, 0])
+    def row(self, key: int) -> Stats:
+        """The statistics of an arbitration key."""
+        found = self.stats.get(key)
+        if found is None:
+            found = self.stats[key] = Stats()
+        return found
 
     def advance(self, tick: int) -> None:
         """Carries the bus from the start of ``tick``, whose frames are queued, to the start
@@ -156,15 +167,15 @@ class TimedBus:
                     break
                 frame, queue, queued = entry[1], entry[2], entry[3]
                 queue.held -= 1
-                row = queue.row  # frames, bits, latency sum and maximum, delayed, dropped
-                row[0] += 1
-                row[1] += bits
+                row = queue.row
+                row.frames += 1
+                row.bits += bits
                 latency = eof - queued * tick_bits
-                row[2] += latency
-                if latency > row[3]:
-                    row[3] = latency
+                row.latency += latency
+                if latency > row.latency_max:
+                    row.latency_max = latency
                 if queued != tick:
-                    row[4] += 1
+                    row.delayed += 1
                 # a copy stamped with its EOF for the receivers: the sender may hold the frame
                 if frame.is_remote_frame:
                     queue.bus.send(_remote_copy(frame, eof / rate))
@@ -219,21 +230,21 @@ class TimedBus:
         messages = {}
         for key in sorted(set(self.stats) | set(unsent)):
             row, left = self.row(key), unsent.get(key, [0, 0.0, 0.0])
-            n = row[_FRAMES]
+            n = row.frames
             messages[_name(key, db)] = {
                 "id": identifier(key)[0],
                 "frames": n,
-                "bits_per_frame": round(row[_BITS] / n, 2) if n else None,
-                "latency_mean_ms": round(row[_LATENCY] / n * ms, 4) if n else None,
-                "latency_max_ms": round(row[_LATENCY_MAX] * ms, 4) if n else None,
-                "delayed": row[_DELAYED],
-                "dropped": row[_DROPPED],
+                "bits_per_frame": round(row.bits / n, 2) if n else None,
+                "latency_mean_ms": round(row.latency / n * ms, 4) if n else None,
+                "latency_max_ms": round(row.latency_max * ms, 4) if n else None,
+                "delayed": row.delayed,
+                "dropped": row.dropped,
                 "unsent": left[0],
                 "waiting_mean_ms": round(left[1] / left[0] * ms, 4) if left[0] else None,
                 "waiting_max_ms": round(left[2] * ms, 4) if left[0] else None,
             }
         rows = self.stats.values()
-        frames = sum(r[_FRAMES] for r in rows)
+        frames = sum(r.frames for r in rows)
         loads = self.loads()
         span = self.tick * self.tick_bits
         return {
@@ -242,13 +253,13 @@ class TimedBus:
             "load": round(sum(self.window_bits) / span, 5) if span else 0.0,
             "load_peak": round(max(loads), 5) if loads else 0.0,
             "frames": frames,
-            "delayed": sum(r[_DELAYED] for r in rows),
-            "dropped": sum(r[_DROPPED] for r in rows),
+            "delayed": sum(r.delayed for r in rows),
+            "dropped": sum(r.dropped for r in rows),
             "unsent": len(waiting),
-            "latency_mean_ms": round(sum(r[_LATENCY] for r in rows) / frames * ms, 4)
+            "latency_mean_ms": round(sum(r.latency for r in rows) / frames * ms, 4)
             if frames
             else None,
-            "latency_max_ms": round(max(r[_LATENCY_MAX] for r in rows) * ms, 4) if frames else None,
+            "latency_max_ms": round(max(r.latency_max for r in rows) * ms, 4) if frames else None,
             "messages": messages,
         }
 

@@ -15,7 +15,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import stats
-from sklearn.model_selection import StratifiedKFold
+from sklearn.model_selection import GridSearchCV, StratifiedKFold
+from sklearn.neighbors import KNeighborsClassifier
+from sklearn.pipeline import FeatureUnion, make_pipeline
+from sklearn.preprocessing import StandardScaler
+from sklearn.svm import SVC
+
+from diagnosis.dmatrix import DMatrixClassifier
+from diagnosis.dmfd import DMFDClassifier
+from diagnosis.features import COUNTERS, RATES, Select, Wavelet, Windowed
+from diagnosis.mpls import MPLS
+from diagnosis.outcomes import Coupling, Signature
 
 #: The paper's Table 4: accuracy %, its standard deviation, test time per pattern (s).
 PAPER = {
@@ -38,55 +48,20 @@ RUN = 1e9
 
 
 def methods(layout) -> dict[str, object]:
-    """The paper's methods (and one beyond it) as scikit-learn estimators over pattern rows of
-    ``layout``."""
-    from sklearn.model_selection import GridSearchCV
-    from sklearn.neighbors import KNeighborsClassifier
-    from sklearn.pipeline import FeatureUnion, make_pipeline
-    from sklearn.preprocessing import StandardScaler
-    from sklearn.svm import SVC
-
-    from diagnosis.dmatrix import DMatrixClassifier
-    from diagnosis.dmfd import DMFDClassifier
-    from diagnosis.features import COUNTERS, RATES, Select, Wavelet, Windowed
-    from diagnosis.mpls import MPLS
-    from diagnosis.outcomes import Coupling, Signature
-
-    def unfolded():
-        return Windowed(layout=layout)
-
-    def wavelets():
-        return FeatureUnion(
-            [
-                ("wavelet", Wavelet(layout=layout)),
-                (
-                    "bus",
-                    make_pipeline(
-                        Select(keep=(RATES, COUNTERS), layout=layout),
-                        Windowed(layout=_bus_layout(layout)),
-                    ),
-                ),
-            ]
-        )
-
-    def svm():
-        return SVC(C=100, gamma=GAMMA)
-
-    def knn():
-        return KNeighborsClassifier(n_neighbors=3)
-
+    """The paper's methods (and two beyond it) as scikit-learn estimators over pattern rows
+    of ``layout``."""
     return {
-        "MPLS + SVM": make_pipeline(unfolded(), MPLS(4), svm()),
-        "MPLS + KNN": make_pipeline(unfolded(), MPLS(4), knn()),
-        "Wavelet + MPLS + SVM": make_pipeline(wavelets(), MPLS(4), svm()),
-        "Wavelet + MPLS + KNN": make_pipeline(wavelets(), MPLS(4), knn()),
+        "MPLS + SVM": make_pipeline(Windowed(layout=layout), MPLS(4), _svm()),
+        "MPLS + KNN": make_pipeline(Windowed(layout=layout), MPLS(4), _knn()),
+        "Wavelet + MPLS + SVM": make_pipeline(_wavelets(layout), MPLS(4), _svm()),
+        "Wavelet + MPLS + KNN": make_pipeline(_wavelets(layout), MPLS(4), _knn()),
         "D-matrix (Hamming)": DMatrixClassifier(layout, "hamming", modes=True),
         "D-matrix (Euclidean)": DMatrixClassifier(layout, "euclidean", modes=True),
         "D-matrix (real-valued, Euclidean)": DMatrixClassifier(layout, "euclidean", soft=True),
         "DMFD": DMFDClassifier(layout),
         "MPLS (A by inner CV) + SVM": make_pipeline(
-            unfolded(),
-            GridSearchCV(make_pipeline(MPLS(), svm()), {"mpls__n_components": [4, 8, 12]}, cv=3),
+            Windowed(layout=layout),
+            GridSearchCV(make_pipeline(MPLS(), _svm()), {"mpls__n_components": [4, 8, 12]}, cv=3),
         ),
         "Signature + SVM": make_pipeline(
             FeatureUnion(
@@ -102,10 +77,24 @@ def methods(layout) -> dict[str, object]:
     }
 
 
+def _wavelets(layout):
+    """Method 2's features: the residuals' wavelet details beside the bus blocks windowed."""
+    bus = make_pipeline(
+        Select(keep=(RATES, COUNTERS), layout=layout), Windowed(layout=_bus_layout(layout))
+    )
+    return FeatureUnion([("wavelet", Wavelet(layout=layout)), ("bus", bus)])
+
+
+def _svm():
+    return SVC(C=100, gamma=GAMMA)
+
+
+def _knn():
+    return KNeighborsClassifier(n_neighbors=3)
+
+
 def _bus_layout(layout):
     """The layout of the rates and counters blocks alone."""
-    from diagnosis.features import COUNTERS, RATES
-
     return tuple(b for b in layout if b[0] in (RATES, COUNTERS)) if layout else None
 
 
@@ -253,34 +242,3 @@ def markdown(summaries: dict[str, dict], tests: dict[str, dict], note: str = "")
     for pair, t in tests.items():
         rows.append(f"| {pair} | {t['t']} | {t['p_t']} | {t['f']} | {t['p_f']} |")
     return "\n".join(rows) + ("\n\n" + note if note else "") + "\n"
-
-
-def confusion_png(confusion: np.ndarray, labels: list[str], title: str, path) -> None:
-    import os
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7.5, 6.5))
-    ax.imshow(confusion, cmap="Blues")
-    ax.set_xticks(range(len(labels)), labels, rotation=90)
-    ax.set_yticks(range(len(labels)), labels)
-    for (i, j), v in np.ndenumerate(confusion):
-        if v:
-            ax.text(
-                j,
-                i,
-                str(v),
-                ha="center",
-                va="center",
-                fontsize=7,
-                color="white" if v > confusion.max() / 2 else "black",
-            )
-    ax.set(xlabel="predicted", ylabel="true", title=title)
-    fig.tight_layout()
-    part = path.with_name(f".{path.name}.part")
-    fig.savefig(part, dpi=110, format="png")
-    plt.close(fig)
-    os.replace(part, path)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.files import atomic_write
+from cosim.files import atomic_write, save_figure
 from plant.instance import Plant
 
 KMH = 1 / 3.6
@@ -234,6 +234,4 @@ def plot(records: Sequence[Record], path: Path) -> None:
             ax2.set_ylabel("SOC (%)")
             ax2.legend(loc="center right")
         ax.legend(loc="upper left")
-    with atomic_write(path, "wb") as f:
-        fig.savefig(f, format="png", dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)

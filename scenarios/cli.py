@@ -4,23 +4,23 @@ of a multi-process run, as the scheduler starts it)."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from tqdm import tqdm
 
-from cosim.bus import MULTI_PROCESS, BusSpec
+from cosim.bus import DEFAULT_PORT, MULTI_PROCESS, BusSpec
+from cosim.channel import Endpoint
 from cosim.cli import from_env
 from cosim.dump import Dump
 from cosim.errors import ConfigError
-from cosim.multiproc import Control
+from cosim.node_process import die_with_parent
 from cosim.timedbus import DEFAULT_TX_BUFFERS
 from diagnosis.online.monitor import BusMonitor
 from diagnosis.online.residual_node import ResidualMonitor
 from scenarios.nominal import rate_thresholds, reference, residual_thresholds
-from scenarios.options import bitrate, scenario_arguments, scenario_from
-from scenarios.plan import NODES, build, from_record
+from scenarios.options import bitrate, port_of, scenario_arguments, scenario_from
+from scenarios.plan import NODES, build
 from scenarios.run import run, serve_node
 from scenarios.summary import bus_text, heard_text, summary_text
 
@@ -45,35 +45,8 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
         help="pace ticks by the wall clock, FACTOR times real time "
         "(default: $RBS_REALTIME, else as fast as possible)",
     )
-    p.add_argument(
-        "--bitrate",
-        metavar="BIT/S",
-        help="the timed bus's bit rate: frames arbitrate and take their true length in bits "
-        "of virtual time; 'none' is the ideal bus, which carries any number of frames at once "
-        "(default: 500000 on rbs_local and virtual; the multi-process buses are never timed)",
-    )
-    p.add_argument(
-        "--tx-buffers",
-        type=int,
-        default=DEFAULT_TX_BUFFERS,
-        metavar="N",
-        help="on the timed bus, the frames of one ID a node's controller holds; a frame sent "
-        f"to a full queue is dropped and counted (default: {DEFAULT_TX_BUFFERS})",
-    )
-    p.add_argument("--trace", action="store_true", help="also write trace.blf and trace.asc")
-    p.add_argument(
-        "--dump",
-        action="store_true",
-        help="print every frame candump-style, decoded, as the run goes",
-    )
-    p.add_argument(
-        "--monitor",
-        action="store_true",
-        help="run the bus monitor: message rates against thresholds learned from a nominal "
-        "run, alive counters, timeouts (alarms.json), and the residual test of eq. (26) "
-        "against the nominal reference, with thresholds learned from nominal runs like this "
-        "one (residual_alarms.json)",
-    )
+    _bus_arguments(p)
+    _output_arguments(p)
     p.add_argument(
         "--nodes",
         choices=("spawn", "external"),
@@ -89,8 +62,43 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
         metavar="S",
         help="seconds for every node to come up (default: 120)",
     )
-    p.add_argument("--control-loss", type=float, default=0.0, help=argparse.SUPPRESS)
+    p.add_argument("--loss", type=float, default=0.0, help=argparse.SUPPRESS)
     p.set_defaults(func=_run)
+
+
+def _bus_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--bitrate",
+        metavar="BIT/S",
+        help="the timed bus's bit rate: frames arbitrate and take their true length in bits "
+        "of virtual time; 'none' is the ideal bus, which carries any number of frames at once "
+        "(default: 500000 on rbs_local and virtual; the multi-process buses are never timed)",
+    )
+    p.add_argument(
+        "--tx-buffers",
+        type=int,
+        default=DEFAULT_TX_BUFFERS,
+        metavar="N",
+        help="on the timed bus, the frames of one ID a node's controller holds; a frame sent "
+        f"to a full queue is dropped and counted (default: {DEFAULT_TX_BUFFERS})",
+    )
+
+
+def _output_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--trace", action="store_true", help="also write trace.blf and trace.asc")
+    p.add_argument(
+        "--dump",
+        action="store_true",
+        help="print every frame candump-style, decoded, as the run goes",
+    )
+    p.add_argument(
+        "--monitor",
+        action="store_true",
+        help="run the bus monitor: message rates against thresholds learned from a nominal "
+        "run, alive counters, timeouts (alarms.json), and the residual test of eq. (26) "
+        "against the nominal reference, with thresholds learned from nominal runs like this "
+        "one (residual_alarms.json)",
+    )
 
 
 def add_node_command(sub: argparse._SubParsersAction) -> None:
@@ -98,51 +106,48 @@ def add_node_command(sub: argparse._SubParsersAction) -> None:
         "node",
         help="run one node of a multi-process run (started by `rbs run --bus ...`, or by "
         "hand for `rbs run --nodes external`)",
-        description="Run one node (driver, ptc, bcu, engine_ecu, motor1_cu, motor2_cu, brake_cu, "
-        "plant) in this process, in lockstep with the scheduler of `rbs run --bus udp_multicast` "
-        "or `--bus socketcan`. That scheduler starts these itself; with `--nodes external` it "
-        "waits for them, and the defaults (the fixed ports, the index from the node's place "
-        "in the run, the scenario and faults from the environment) join it.",
+        description="Run one node (driver, ptc, bcu, engine_ecu, motor1_cu, motor2_cu, "
+        "brake_cu, plant) in this process, in lockstep with the scheduler of `rbs run --bus "
+        "udp_multicast` or `--bus socketcan`. The node needs no scenario: the scheduler sends "
+        "it the run's plan (the vehicle, the faults, the bus), so every node runs the same "
+        "run. `rbs run` starts these itself; with `--nodes external` it waits for nodes "
+        "started like this, whose defaults (the port, the index from the node's place in "
+        "the run) join it.",
     )
-    p.add_argument("name", help="the node")
-    scenario_arguments(p, bus="udp_multicast")
-    p.add_argument("--plan", type=Path, metavar="FILE", help=argparse.SUPPRESS)
-    p.add_argument("--sync-port", type=int, help="control port of SYNC (default: --port + 1)")
-    p.add_argument("--ack-port", type=int, help="control port of ACK (default: --port + 2)")
+    p.add_argument("name", choices=NODES, help="the node")
+    p.add_argument(
+        "--port",
+        type=int,
+        default=from_env("RBS_PORT", DEFAULT_PORT),
+        help="the run's data port; its lockstep channel is on the next "
+        f"(default: $RBS_PORT, else {DEFAULT_PORT})",
+    )
     p.add_argument(
         "--index", type=int, help="the node's index in the run (default: its place in the run)"
     )
     p.add_argument(
-        "--out",
-        type=Path,
-        metavar="DIR",
-        help="run folder, for the node's summary and the plant's truth.parquet "
-        "(default: runs/SCENARIO_NAME, as rbs run)",
+        "--wait",
+        type=float,
+        default=120.0,
+        metavar="S",
+        help="seconds to wait for the scheduler before giving up (default: 120)",
     )
-    p.add_argument("--control-loss", type=float, default=0.0, help=argparse.SUPPRESS)
+    p.add_argument("--run", type=int, default=0, help=argparse.SUPPRESS)
+    p.add_argument("--parent", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--loss", type=float, default=0.0, help=argparse.SUPPRESS)
     p.set_defaults(func=_node)
 
 
 def _node(args: argparse.Namespace) -> int:
-    if args.bus not in MULTI_PROCESS:
-        raise ConfigError(f"a node process runs on {' or '.join(MULTI_PROCESS)}, not {args.bus}")
-    index = args.index
-    if index is None:
-        if args.name not in NODES:
-            raise ConfigError(f"node '{args.name}' is none of {', '.join(NODES)}: give --index")
-        index = NODES.index(args.name)
-    if args.plan is not None:
-        plan = from_record(json.loads(args.plan.read_text()))
-    else:
-        plan = build(scenario_from(args))
-    control = Control(
-        sync_port=args.sync_port or args.port + 1,
-        ack_port=args.ack_port or args.port + 2,
-        loss=args.control_loss,
-    )
-    bus = BusSpec(args.bus, args.channel, port=args.port)
-    out = args.out or Path("runs") / plan.scenario.name
-    serve_node(args.name, plan, bus, control, index, out)
+    if args.parent is not None:
+        die_with_parent(args.parent)
+    index = NODES.index(args.name) if args.index is None else args.index
+    if not 0 <= index < 255:
+        raise ConfigError(f"--index must be 0..254, got {index}")
+    if not args.wait > 0:
+        raise ConfigError(f"--wait must be positive, got {args.wait}")
+    where = Endpoint(port=port_of(args.port) + 1, loss=args.loss)
+    serve_node(args.name, index, where, run=args.run, wait=args.wait)
     return 0
 
 
@@ -158,7 +163,7 @@ def _run(args: argparse.Namespace) -> int:
     bus = BusSpec(
         args.bus,
         args.channel,
-        port=args.port,
+        port=port_of(args.port),
         bitrate=bitrate(args.bitrate),
         tx_buffers=args.tx_buffers,
     )
@@ -187,7 +192,7 @@ def _run(args: argparse.Namespace) -> int:
             trace=args.trace,
             realtime=args.realtime,
             progress=lambda k: bar.update(k - bar.n),
-            control_loss=args.control_loss,
+            loss=args.loss,
             observers=[*observers, *monitors],
             external=external,
             startup=args.wait,

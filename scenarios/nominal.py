@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -26,8 +25,8 @@ from cosim.measurement import noise_copy
 from cosim.paths import cache_dir
 from cosim.runfolder import sha256
 from cosim.timedbus import DEFAULT_BITRATE
-from diagnosis import residuals
 from diagnosis.online.monitor import BusMonitor
+from diagnosis.residuals import FLOOR, MARGIN, WINDOW, learn
 from plant.build import fmu_path
 from scenarios.run import run
 from scenarios.scenario import Scenario
@@ -45,14 +44,14 @@ LEARN_SEED = 7919
 LEARN_RUNS = 3
 
 
-@cache
-def code_hash() -> str:
-    """SHA-256 of the sources that run the testbed (and of the residual test's code)."""
+def code_hash(root: Path = ROOT) -> str:
+    """SHA-256 of the sources under ``root`` that run the testbed (and of the residual
+    test's code)."""
     h = hashlib.sha256()
-    files = [p for d in SOURCES for p in sorted((ROOT / d).rglob("*.py"))]
-    files += [ROOT / "diagnosis" / "residuals.py"]
+    files = [p for d in SOURCES for p in sorted((root / d).rglob("*.py"))]
+    files += [root / "diagnosis" / "residuals.py"]
     for path in files:
-        h.update(str(path.relative_to(ROOT)).encode() + b"\0" + path.read_bytes() + b"\0")
+        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
 
 
@@ -136,7 +135,7 @@ def residual_thresholds(scenario: Scenario, copies: bool = True) -> np.ndarray:
     ``LEARN_COPIES`` of them); else nominal runs of the scenario as it is, with the sensor
     noise in the loop if it has any (``LEARN_RUNS`` seeds), or the reference itself if not."""
     kind = "copies" if copies else ("loop" if scenario.noise else "clean")
-    spec = (residuals.WINDOW, residuals.FLOOR, residuals.MARGIN, kind, LEARN_SEED)
+    spec = (WINDOW, FLOOR, MARGIN, kind, LEARN_SEED)
     spec += (LEARN_COPIES,) if kind == "copies" else (LEARN_RUNS,) if kind == "loop" else ()
     path = _path("residuals", "thresholds", key(scenario, "thresholds", *spec), ".json")
     found = _read_json(path)
@@ -152,7 +151,7 @@ def residual_thresholds(scenario: Scenario, copies: bool = True) -> np.ndarray:
         ]
     else:
         nominal = [ref]
-    found = residuals.learn(ref, nominal)
+    found = learn(ref, nominal)
     with atomic_write(path) as f:
         json.dump(found.tolist(), f)
     return found

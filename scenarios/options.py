@@ -92,6 +92,19 @@ def scenario_from(args: argparse.Namespace) -> Scenario:
     return scenario.replace(**changes)
 
 
+def port_of(value) -> int:
+    """--port: a UDP port with room for the lockstep channel on the next one."""
+    try:
+        port = int(value)
+    except (TypeError, ValueError):
+        port = -1
+    if not 1024 <= port <= 65534:
+        raise ConfigError(
+            f"--port must be 1024..65534 (the next port is the run's too), got {value}"
+        )
+    return port
+
+
 def bitrate(text: str | None) -> int | None | str:
     """--bitrate: a positive number of bit/s, 'none', or not given (the default)."""
     if text is None:

@@ -9,25 +9,23 @@ waits for nodes started elsewhere; `serve_node` is the body of such a process.
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
 from cosim.bus import MULTI_PROCESS, BusSpec
+from cosim.carriers import Inline, OnBus
+from cosim.channel import Endpoint
 from cosim.errors import ConfigError
-from cosim.multiproc import (
-    STARTUP,
-    Control,
-    data_filters,
-    exit_quietly_on_sigterm,
-    free_ports,
-    node_argv,
-    serve,
-)
+from cosim.frames import rx_filters
 from cosim.node import Node, NodeContext
+from cosim.node_process import Part, serve
 from cosim.run import RunOptions, RunResult, execute
 from cosim.runfolder import RunFolder
-from scenarios.plan import NODES, RunPlan, build
+from cosim.scheduler import STARTUP
+from scenarios.plan import RunPlan, build, from_record
 from scenarios.scenario import Scenario
 
 PLAN = "plan.json"
@@ -41,7 +39,7 @@ def run(
     trace: bool = False,
     realtime: float | None = None,
     progress: Callable[[int], None] | None = None,
-    control_loss: float = 0.0,
+    loss: float = 0.0,
     observers: Sequence[Node] = (),
     external: bool = False,
     startup: float = STARTUP,
@@ -50,7 +48,7 @@ def run(
     node: on the bus's port (and the two above it for control) if it names one, else on
     free ports. The node processes are spawned here, or with ``external`` started elsewhere
     (`rbs node NAME`, containers) and waited for; ``startup`` seconds for all to come up.
-    ``control_loss`` drops that share of the lockstep's control frames, for testing."""
+    ``loss`` drops that share of the lockstep's datagrams, for testing."""
     plan = what if isinstance(what, RunPlan) else build(what)
     bus = bus or BusSpec()
     folder = RunFolder(out) if out is not None else None
@@ -68,7 +66,7 @@ def run(
         markers=plan.markers(),
     )
     if bus.interface in MULTI_PROCESS:
-        bus = _multi_process(plan, bus, options, folder, external, control_loss, startup)
+        bus = _multi_process(plan, bus, options, folder, external, loss, startup)
     ctx = NodeContext(plan.scenario.dt, plan.scenario.seed, plan.db, folder)
     return execute(plan.db, plan.nodes(), ctx, plan.n_ticks, bus, options)
 
@@ -79,62 +77,90 @@ def _multi_process(
     options: RunOptions,
     folder: RunFolder | None,
     external: bool,
-    control_loss: float,
+    loss: float,
     startup: float,
 ) -> BusSpec:
-    """The control channels of a multi-process run and how its node processes start;
-    returns the bus on the run's data port."""
+    """The lockstep channel of a multi-process run (the port above the data port) and how
+    its node processes start; returns the bus on the run's data port."""
     if folder is None:
         raise ConfigError(f"a run on {bus.interface} needs a run folder")
     if external and not bus.port:
         raise ConfigError("nodes started elsewhere need the run's port")
-    data_port, sync_port, ack_port = (
-        (bus.port, bus.port + 1, bus.port + 2) if bus.port else free_ports(3)
-    )
-    options.control = Control(
-        sync_port=sync_port, ack_port=ack_port, loss=control_loss, startup=startup
-    )
+    port = bus.port or free_port()
+    options.lockstep = Endpoint(port=port + 1, loss=loss)
+    options.startup = startup
+    options.plan = {
+        **plan.record(),
+        "folder": str(folder.path),
+        "bus": {"interface": bus.interface, "channel": bus.where},
+    }
     if not external:  # else the nodes are started elsewhere: the scheduler waits
-        options.spawn = node_argv(
-            [
-                "--plan",
-                str(folder.path / PLAN),
-                "--bus",
-                bus.interface,
-                "--channel",
-                bus.where,
-                "--port",
-                str(data_port),
-                "--sync-port",
-                str(sync_port),
-                "--ack-port",
-                str(ack_port),
-                "--out",
-                str(folder.path),
-                "--control-loss",
-                repr(control_loss),
-            ]
-        )
-    return replace(bus, port=data_port)
+        options.spawn = _spawn(port, loss)
+    return replace(bus, port=port)
 
 
-def serve_node(name: str, plan: RunPlan, bus: BusSpec, control: Control, index: int, out: Path):
-    """The body of a node process: one node of the plan's run, until the scheduler stops."""
-    exit_quietly_on_sigterm()
-    node = plan.node(name)
-    folder = RunFolder(out, join=True)  # a node may start before its scheduler
-    data = bus.open(data_filters(plan.db))  # every frame, to count them; the runtime picks
-    ctx = NodeContext(plan.scenario.dt, plan.scenario.seed, plan.db, folder)
-    serve(
-        node,
-        ctx,
-        plan.db,
-        data,
-        control,
-        index,
-        loopback=bus.interface == "udp_multicast",
-        hooks=plan.hooks().get(name, []),
-    )
+def _spawn(port: int, loss: float) -> Callable[[str, int, int], list[str]]:
+    """The command line of a node process the scheduler starts: ``rbs node NAME``."""
+    parent = os.getpid()
+
+    def argv(name: str, index: int, run: int) -> list[str]:
+        return [
+            sys.executable,
+            "-m",
+            "cosim.cli",
+            "node",
+            name,
+            "--port",
+            str(port),
+            "--index",
+            str(index),
+            "--run",
+            str(run),
+            "--parent",
+            str(parent),
+            *(["--loss", repr(loss)] if loss else []),
+        ]
+
+    return argv
 
 
-__all__ = ["NODES", "run", "serve_node"]
+def prepare(name: str, index: int) -> Callable[[dict], Part]:
+    """How a node process makes its part of the run from the plan its scheduler sends."""
+
+    def part(record: dict) -> Part:
+        plan = from_record(record)
+        node = plan.node(name)
+        folder = RunFolder(record["folder"], join=True)  # shared with the scheduler
+        ctx = NodeContext(plan.scenario.dt, plan.scenario.seed, plan.db, folder)
+        bus = BusSpec(record["bus"]["interface"], record["bus"]["channel"], bitrate=None)
+        if bus.interface == "socketcan":
+            hears = [(plan.db.codec(m).frame_id, plan.db.codec(m).is_extended) for m in node.rx]
+            known = [(c.frame_id, c.is_extended) for c in plan.db.codecs]
+            carrier = OnBus(bus.open(rx_filters(plan.db, node.rx)), known, bus.where, hears)
+        else:
+            carrier = Inline(plan.db.codec(m).frame_id for m in node.rx)
+        hooks = plan.hooks().get(name, [])
+        return Part(node, hooks, ctx, carrier, record["names"], plan.n_ticks, folder.written)
+
+    return part
+
+
+def serve_node(name: str, index: int, where: Endpoint, run: int = 0, wait: float = 120.0) -> None:
+    """The body of a node process: one node of the run on ``where``, until it ends."""
+    serve(name, index, where, prepare(name, index), run=run, wait=wait)
+
+
+def free_port() -> int:
+    """A data port for a run of its own (its lockstep channel is on the port above)."""
+    import socket
+
+    while True:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as a:
+            a.bind(("", 0))
+            port = a.getsockname()[1]
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as b:
+            try:
+                b.bind(("", port + 1))
+            except OSError:
+                continue
+        return port

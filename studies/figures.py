@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.files import save_figure
 from diagnosis.residuals import statistic
 from studies.dataset import Dataset
 
@@ -37,84 +38,110 @@ def _over_time(ax, limit: float, limit_label: str, onset: float, fault: str, yla
     ax.set(xlabel="time (s)", ylabel=ylabel, title=title)
 
 
-def _save(fig, path: Path) -> Path:
-    """Writes the figure atomically and closes it."""
-    import os
-
-    import matplotlib.pyplot as plt
-
-    part = path.with_name(f".{path.name}.part")
-    fig.savefig(part, dpi=120, format="png")
-    plt.close(fig)
-    os.replace(part, path)
-    return path
-
-
 def figures(ds: Dataset, thresholds: dict[str, np.ndarray], out: Path) -> list[Path]:
     """Draws whichever of the three figures the data set has the patterns for."""
-    import matplotlib
+    out.mkdir(parents=True, exist_ok=True)
+    nominal, f9, f2, f12 = (_pattern(ds, n) for n in (0, 9, 2, 12))
+    made = []
+    if nominal is not None:
+        made.append(_fig13(ds, nominal, f9, out / "fig13_message_rate_histogram.png"))
+    if f2 is not None:
+        made.append(_fig14(ds, f2, thresholds, out / "fig14_residual_F2.png"))
+    if f12 is not None:
+        made.append(_fig15(ds, f12, out / "fig15_message_rate_F12.png"))
+    return made
 
-    matplotlib.use("Agg")
+
+def _fig13(ds: Dataset, nominal: int, f9: int | None, path: Path) -> Path:
+    """The message-rate histogram of EngineParam_ECU, nominal and under F9."""
     import matplotlib.pyplot as plt
 
-    out.mkdir(parents=True, exist_ok=True)
-    made = []
-    nominal, f9, f2, f12 = (_pattern(ds, n) for n in (0, 9, 2, 12))
-    if nominal is not None:
-        fig, ax = plt.subplots(figsize=(7, 4))
-        _, counts, (low, high) = _rates(ds.run(nominal), "EngineParam_ECU")
-        bins = np.arange(counts.min() - 30.5, counts.max() + 2.5)
-        ax.hist(counts[1:], bins=bins, label="nominal", color="tab:blue")
-        if f9 is not None:
-            _, faulty, _ = _rates(ds.run(f9), "EngineParam_ECU")
-            onset = int(_onset(ds, f9))
-            ax.hist(faulty[onset + 1 :], bins=bins, label="F9 (12 % loss)", color="tab:red")
-        if low == high:
-            ax.axvline(low, color="k", ls="--", lw=1, label=f"Th_low = Th_high = {low:g}")
-        else:
-            ax.axvline(low, color="k", ls="--", lw=1, label=f"Th_low = {low:g}")
-            ax.axvline(high, color="k", ls=":", lw=1, label=f"Th_high = {high:g}")
-        ax.set(
-            xlabel="EngineParam_ECU frames per 1 s window",
-            ylabel="windows",
-            title="Message-rate test (cf. Fig. 13)",
-        )
-        ax.legend()
-        made.append(_save(fig, out / "fig13_message_rate_histogram.png"))
-    if f2 is not None:
-        name = "Battery_Current"
-        j = ds.signals.index(name)
-        profile = ds.profiles[ds.profile[f2]]
-        s = statistic(ds.X[f2].T, ds.reference[ds.profile[f2]])[:, j]
-        fig, ax = plt.subplots(figsize=(8, 4))
-        ax.semilogy(
-            np.arange(len(s)) * ds.period, np.maximum(s, 1e-3), lw=0.7, label=f"S of {name} (S7)"
-        )
-        _over_time(
-            ax,
-            thresholds[profile][j],
-            "threshold",
-            _onset(ds, f2),
-            "F2",
-            "windowed sum of squared residuals",
-            f"Residual test under F2, {profile} (cf. Fig. 14)",
-        )
-        ax.legend(loc="lower right")
-        made.append(_save(fig, out / "fig14_residual_F2.png"))
-    if f12 is not None:
-        t, counts, (_, high) = _rates(ds.run(f12), "BattParam_ECU")
-        fig, ax = plt.subplots(figsize=(8, 4))
-        ax.step(t, counts, where="post", label="BattParam_ECU")
-        ax.set_yscale("log")
-        _over_time(
-            ax,
-            high,
-            "Th_high",
-            _onset(ds, f12),
-            "F12",
-            "frames per 1 s window",
-            "Message rate under F12, babbling idiot (cf. Fig. 15)",
-        )
-        ax.legend()
-        made.append(_save(fig, out / "fig15_message_rate_F12.png"))
-    return made
+    fig, ax = plt.subplots(figsize=(7, 4))
+    _, counts, (low, high) = _rates(ds.run(nominal), "EngineParam_ECU")
+    bins = np.arange(counts.min() - 30.5, counts.max() + 2.5)
+    ax.hist(counts[1:], bins=bins, label="nominal", color="tab:blue")
+    if f9 is not None:
+        _, faulty, _ = _rates(ds.run(f9), "EngineParam_ECU")
+        onset = int(_onset(ds, f9))
+        ax.hist(faulty[onset + 1 :], bins=bins, label="F9 (12 % loss)", color="tab:red")
+    if low == high:
+        ax.axvline(low, color="k", ls="--", lw=1, label=f"Th_low = Th_high = {low:g}")
+    else:
+        ax.axvline(low, color="k", ls="--", lw=1, label=f"Th_low = {low:g}")
+        ax.axvline(high, color="k", ls=":", lw=1, label=f"Th_high = {high:g}")
+    ax.set(
+        xlabel="EngineParam_ECU frames per 1 s window",
+        ylabel="windows",
+        title="Message-rate test (cf. Fig. 13)",
+    )
+    ax.legend()
+    return save_figure(fig, path)
+
+
+def _fig14(ds: Dataset, f2: int, thresholds: dict[str, np.ndarray], path: Path) -> Path:
+    """The windowed residual of the battery current under F2, with its threshold."""
+    import matplotlib.pyplot as plt
+
+    name = "Battery_Current"
+    j = ds.signals.index(name)
+    profile = ds.profiles[ds.profile[f2]]
+    s = statistic(ds.X[f2].T, ds.reference[ds.profile[f2]])[:, j]
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.semilogy(
+        np.arange(len(s)) * ds.period, np.maximum(s, 1e-3), lw=0.7, label=f"S of {name} (S7)"
+    )
+    _over_time(
+        ax,
+        thresholds[profile][j],
+        "threshold",
+        _onset(ds, f2),
+        "F2",
+        "windowed sum of squared residuals",
+        f"Residual test under F2, {profile} (cf. Fig. 14)",
+    )
+    ax.legend(loc="lower right")
+    return save_figure(fig, path)
+
+
+def _fig15(ds: Dataset, f12: int, path: Path) -> Path:
+    """BattParam_ECU's message rate under F12, the babbling idiot."""
+    import matplotlib.pyplot as plt
+
+    t, counts, (_, high) = _rates(ds.run(f12), "BattParam_ECU")
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.step(t, counts, where="post", label="BattParam_ECU")
+    ax.set_yscale("log")
+    _over_time(
+        ax,
+        high,
+        "Th_high",
+        _onset(ds, f12),
+        "F12",
+        "frames per 1 s window",
+        "Message rate under F12, babbling idiot (cf. Fig. 15)",
+    )
+    ax.legend()
+    return save_figure(fig, path)
+
+
+def confusion_png(confusion: np.ndarray, labels: list[str], title: str, path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 6.5))
+    ax.imshow(confusion, cmap="Blues")
+    ax.set_xticks(range(len(labels)), labels, rotation=90)
+    ax.set_yticks(range(len(labels)), labels)
+    for (i, j), v in np.ndenumerate(confusion):
+        if v:
+            ax.text(
+                j,
+                i,
+                str(v),
+                ha="center",
+                va="center",
+                fontsize=7,
+                color="white" if v > confusion.max() / 2 else "black",
+            )
+    ax.set(xlabel="predicted", ylabel="true", title=title)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)

@@ -75,21 +75,7 @@ def add_matrix_arguments(
         metavar="N",
         help=f"noise copies of each run (default: {NOISE_COPIES})",
     )
-    p.add_argument(
-        "--duration", type=float, metavar="S", help="seconds of each run (default: the scenario's)"
-    )
-    p.add_argument(
-        "--severity",
-        type=float,
-        metavar="DELTA",
-        help="severity of every fault that does not set its own (default: 0.1)",
-    )
-    p.add_argument(
-        "--onset",
-        type=float,
-        metavar="S",
-        help="onset of every fault that does not set its own (default: the fault's)",
-    )
+    _fault_arguments(p)
     p.add_argument("--seed", type=int, default=0, help="base of every case's seed (default: 0)")
     p.add_argument(
         "--workers",
@@ -105,6 +91,25 @@ def add_matrix_arguments(
         "(the data set folder must be shared by its workers)",
     )
     p.add_argument("--trace", action="store_true", help="also write every run's bus traces")
+
+
+def _fault_arguments(p: argparse.ArgumentParser) -> None:
+    """The matrix-wide settings of every fault and run."""
+    p.add_argument(
+        "--duration", type=float, metavar="S", help="seconds of each run (default: the scenario's)"
+    )
+    p.add_argument(
+        "--severity",
+        type=float,
+        metavar="DELTA",
+        help="severity of every fault that does not set its own (default: 0.1)",
+    )
+    p.add_argument(
+        "--onset",
+        type=float,
+        metavar="S",
+        help="onset of every fault that does not set its own (default: the fault's)",
+    )
 
 
 def run_matrix_command(args: argparse.Namespace) -> int:

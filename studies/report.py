@@ -15,6 +15,7 @@ from cosim.files import atomic_write
 from diagnosis import evaluation as ev
 from diagnosis.features import layout_of, pattern_matrix
 from studies.dataset import Dataset
+from studies.figures import confusion_png
 
 NOTE = (
     "Ours: 5x2 cross-validation, stratified by class, the same ten folds for every method; "
@@ -64,7 +65,7 @@ def table4_study(
     labels = class_names(classes)
     for n, r in results.items():
         slug = n.lower().replace(" + ", "-").replace(" ", "-").replace("(", "").replace(")", "")
-        ev.confusion_png(
+        confusion_png(
             r.confusion, labels, f"{n}: 5x2cv, summed over the folds", out / f"confusion-{slug}.png"
         )
     record = {

@@ -13,9 +13,9 @@ def beside_live_run(run_args: list[str], tool_args: list[str], out_dir, timeout:
     bus on port P; returns the tool's completed process."""
     import subprocess
 
-    from cosim.multiproc import free_ports
+    from scenarios.run import free_port
 
-    port = str(free_ports(1)[0])
+    port = str(free_port())
     run = subprocess.Popen(
         rbs_cmd("run", *run_args, "--bus", "udp_multicast", "--port", port, "--out", str(out_dir)),
         stdout=subprocess.DEVNULL,

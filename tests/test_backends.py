@@ -13,8 +13,8 @@ import pytest
 from support import rbs_cmd
 
 from cosim.bus import BusSpec
-from cosim.multiproc import free_ports
-from scenarios.run import NODES, run
+from scenarios.plan import NODES
+from scenarios.run import free_port, run
 from scenarios.scenario import load_scenario
 
 SCENARIO = load_scenario("profile2").replace(duration=60.0)
@@ -59,7 +59,7 @@ def frames(run_folder: Path) -> list[tuple]:
 def test_lost_sync_and_ack_frames_are_retransmitted(tmp_path):
     short = SCENARIO.replace(duration=3.0)
     run(short, tmp_path / "clean", BusSpec("rbs_local"))
-    run(short, tmp_path / "lossy", BusSpec("udp_multicast"), control_loss=0.02)
+    run(short, tmp_path / "lossy", BusSpec("udp_multicast"), loss=0.02)
     assert same_signals(tmp_path / "clean", tmp_path / "lossy")
 
 
@@ -147,7 +147,7 @@ def external_run(port: str, out: Path, *args: str) -> list[str]:
 
 
 def test_a_scheduler_of_external_nodes_names_those_that_never_come(tmp_path):
-    port = str(free_ports(1)[0])
+    port = str(free_port())
     driver = subprocess.Popen(rbs_cmd("node", "driver", "--port", port), cwd=tmp_path)
     try:
         out = subprocess.run(
@@ -162,13 +162,13 @@ def test_a_scheduler_of_external_nodes_names_those_that_never_come(tmp_path):
     assert out.returncode == 2
     assert out.stderr.splitlines()[-1] == (
         "rbs run: error: node(s) ptc, bcu, engine_ecu, motor1_cu, motor2_cu, brake_cu, plant "
-        f"did not come up in 10 s (started? on control ports {int(port) + 1}/{int(port) + 2}?)"
+        f"did not come up in 10 s (started? on the lockstep channel 239.74.163.3:{int(port) + 1}?)"
     )
     assert json.loads((tmp_path / "run" / "manifest.json").read_text())["complete"] is False
 
 
 def test_a_dead_external_node_is_named_by_its_silence(tmp_path):
-    port = str(free_ports(1)[0])
+    port = str(free_port())
     nodes = {
         name: subprocess.Popen(rbs_cmd("node", name, "--port", port), cwd=tmp_path)
         for name in NODES
@@ -188,7 +188,7 @@ def test_a_dead_external_node_is_named_by_its_silence(tmp_path):
             proc.kill()
             proc.wait()
     assert scheduler.returncode == 2
-    assert "no answer from node(s) bcu for tick" in err.splitlines()[-1]
+    assert "no answer from node 'bcu' for tick" in err.splitlines()[-1]
     manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
     assert manifest["complete"] is False and "bcu" in manifest["error"]
 

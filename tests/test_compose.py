@@ -19,9 +19,9 @@ import pytest
 import yaml
 from support import rbs_cmd
 
-from cosim.multiproc import free_ports
 from scenarios.nominal import rate_thresholds
-from scenarios.run import NODES, run
+from scenarios.plan import NODES
+from scenarios.run import free_port, run
 from scenarios.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -144,7 +144,7 @@ def compose_run(tmp_path_factory):
     the working directory and the services, all finished."""
     root = tmp_path_factory.mktemp("compose")
     spec = yaml.safe_load(COMPOSE.read_text())["services"]
-    env = {**SETTINGS, "RBS_PORT": str(free_ports(1)[0])}
+    env = {**SETTINGS, "RBS_PORT": str(free_port())}
     services = {name: Service(name, spec[name], env, root) for name in start_order(spec)}
     awaited = {dep for s in spec.values() for dep in depends(s)}
     rate_thresholds(load_scenario("profile1"))  # learnt in advance, as the image's build does

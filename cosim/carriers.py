@@ -1,0 +1,143 @@
+"""How the data frames of a multi-process run travel: inside the lockstep channel's TICK
+datagrams (`Inline`, the udp_multicast backend), or on a CAN bus of their own with only a
+digest of each in the TICK (`OnBus`, SocketCAN's vcan0, where candump sees them).
+
+Either way a participant ends each tick with the frames every other one sent in it, exactly:
+a frame is never lost into the next tick, and a frame that no participant of the run sent
+(a second sender of one of its IDs on vcan0) stops the run, naming it.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, deque
+from collections.abc import Collection, Sequence
+
+import can
+
+from cosim import wire
+from cosim.errors import SimulationError
+
+
+class Inline:
+    """The frames inside the TICK datagrams. ``wanted``: the standard IDs this participant
+    takes in (None: all)."""
+
+    carried = True
+
+    def __init__(self, wanted: Collection[int] | None = None):
+        self.wanted = None if wanted is None else frozenset(wanted)
+
+    def send(self, frames: Sequence[can.Message]) -> bytes:
+        return wire.frames_payload(frames)
+
+    def ready(self, ticks: Sequence[wire.Datagram]) -> bool:
+        return True
+
+    def take(self, ticks: Sequence[wire.Datagram], t: float) -> tuple[list, list]:
+        """The frames of the others' TICKs (stamped ``t``, the time they were sent), and
+        the foreign ones (never, here)."""
+        frames: list[can.Message] = []
+        for d in ticks:
+            frames += wire.read_frames(d.payload, d.count, t, self.wanted)
+        return frames, []
+
+    def close(self) -> None:
+        pass
+
+
+def _words(ids: Collection[tuple[int, bool]]) -> frozenset[int]:
+    return frozenset((i & 0x1FFFFFFF) | (wire.EXTENDED if ext else 0) for i, ext in ids)
+
+
+class OnBus:
+    """The frames on a CAN bus of their own, their digests in the TICKs. ``known``: the (ID,
+    extended) pairs of the run's DBC; a frame of another ID is foreign (kept apart, never a
+    node's input), one of a known ID that no TICK announced is a second sender and stops
+    the run. ``hears``: the pairs ``bus`` was opened to pass (its filters), if not all."""
+
+    carried = False
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        known: Collection[tuple[int, bool]],
+        channel: str,
+        hears: Collection[tuple[int, bool]] | None = None,
+    ):
+        self.bus = bus
+        self.known = _words(known)
+        self.hears = self.known if hears is None else _words(hears)
+        self.channel = channel
+        self.pending: deque[tuple] = deque()  # (frame, digest, takes done when it came)
+        self.foreign: list[can.Message] = []
+        self.taken = 0
+
+    def send(self, frames: Sequence[can.Message]) -> bytes:
+        for frame in frames:
+            try:
+                self.bus.send(frame)
+            except can.CanError as exc:
+                raise SimulationError(f"cannot send on {self.channel}: {exc}") from None
+        return wire.frames_payload(frames, carried=False)
+
+    def fileno(self) -> int:
+        return self.bus.fileno()
+
+    def _read(self) -> None:
+        recv, generation = self.bus.recv, self.taken
+        while (frame := recv(0.0)) is not None:
+            word, crc = wire.digest(frame)
+            if word in self.known and not frame.is_error_frame:
+                self.pending.append((frame, (word, crc), generation))
+            else:
+                self.foreign.append(frame)
+
+    def _expected(self, ticks: Sequence[wire.Datagram]) -> Counter:
+        hears = self.hears
+        return Counter(
+            w for d in ticks for w in wire.read_digests(d.payload, d.count) if w[0] in hears
+        )
+
+    def _match(self, expected: Counter) -> tuple[list, list] | None:
+        """The pending frames the TICKs announce, earliest first, and the others; None if
+        some have not come yet. Frames of the next tick may already be waiting: a faster
+        participant can be one tick ahead."""
+        want, taken, rest = Counter(expected), [], []
+        for entry in self.pending:
+            if want[entry[1]] > 0:
+                want[entry[1]] -= 1
+                taken.append(entry)
+            else:
+                rest.append(entry)
+        return None if +want else (taken, rest)
+
+    def ready(self, ticks: Sequence[wire.Datagram]) -> bool:
+        """Whether the frames the TICKs announce (of the IDs this participant hears) are
+        all in."""
+        self._read()
+        return self._match(self._expected(ticks)) is not None
+
+    def take(self, ticks: Sequence[wire.Datagram], t: float) -> tuple[list, list]:
+        """The frames the TICKs announce, checked against their digests, and the foreign
+        frames heard meanwhile. A frame of a known ID that was already waiting before the
+        last tick and belongs to neither came from outside the run: that stops it."""
+        found = self._match(self._expected(ticks))
+        assert found is not None, "take() before ready()"
+        taken, rest = found
+        stray = next((e for e in rest if e[2] < self.taken), None)
+        if stray is not None:
+            raise SimulationError(
+                f"a frame on {self.channel} that no node of this run sent (ID 0x"
+                f"{stray[1][0] & 0x1FFFFFFF:X}): another sender on the bus? Give this run a "
+                "bus of its own (--channel)"
+            )
+        self.pending = deque(rest)
+        self.taken += 1
+        frames = [e[0] for e in taken]
+        for frame in frames:  # stamped when it was sent, as on every other bus
+            frame.timestamp = t
+        foreign, self.foreign = self.foreign, []
+        return frames, foreign
+
+    def close(self) -> None:
+        self.bus.shutdown()

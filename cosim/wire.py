@@ -1,0 +1,181 @@
+"""The lockstep's wire format: the datagrams a multi-process run's participants exchange on
+its lockstep channel (`cosim.channel`). They are the kernel's, not the vehicle's: no DBC
+knows them.
+
+Every datagram starts with one header::
+
+    magic "RBS1" | kind u8 | sender u8 | flags u16 | run u64 | tick u32 | count u16 | length u16
+
+``run`` is the run's identity, a random number its scheduler draws: a participant takes no
+datagram of another run (and says so: two runs on one channel). ``sender`` is the
+participant's index (the scheduler's is 255); ``tick`` and ``count`` mean what the kind says;
+``length`` is the payload's.
+
+- HELLO (a node, run 0 or the run it was started for): "I am up"; payload: its name.
+- PLAN (the scheduler): the run's plan, zlib-compressed JSON, in ``count`` pieces, ``tick``
+  the piece; a node that has them all builds its part of the run.
+- READY (a node): built and on the bus.
+- START (the scheduler): tick 0 may begin.
+- TICK (anyone): ``sender`` has done tick ``tick``; ``count`` frames follow, each as
+  ``id u32 (bit 31 extended, bit 30 remote, bit 29 error) | dlc u8 | n u8 | data[n]``. On a
+  bus that carries the frames itself (SocketCAN), the data are left out and a CRC-32 of each
+  frame's data stands in their place (n = 0xFF, 4 bytes): what receivers check their frames
+  against.
+- NACK (anyone): "send your TICK ``tick`` again", to the participant in ``flags``.
+- HEARTBEAT (the scheduler): alive, when it has sent nothing else for a while.
+- ABORT (the scheduler): the run ends now; payload: why.
+- BYE (a node, after the last tick): its summary and the files it wrote, JSON.
+- FIN (the scheduler): every BYE is in; nodes may go.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import zlib
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import can
+
+from cosim.frames import make_frame
+
+MAGIC = b"RBS1"
+HEADER = struct.Struct("<4sBBHQIHH")
+HELLO, PLAN, READY, START, TICK, NACK, HEARTBEAT, ABORT, BYE, FIN = range(1, 11)
+KINDS = {HELLO, PLAN, READY, START, TICK, NACK, HEARTBEAT, ABORT, BYE, FIN}
+SCHEDULER = 255
+PIECE = 32_000  # payload bytes of one PLAN piece
+_FRAME = struct.Struct("<IBB")
+_CRC = struct.Struct("<I")
+EXTENDED, REMOTE, ERROR = 1 << 31, 1 << 30, 1 << 29
+_ID_MASK = 0x1FFFFFFF
+DIGEST = 0xFF  # the n of a frame whose data travel elsewhere
+
+
+class BadDatagram(ValueError):
+    """Not a datagram of this format (counted and dropped by its receiver)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Datagram:
+    kind: int
+    sender: int
+    flags: int
+    run: int
+    tick: int
+    count: int
+    payload: bytes
+
+
+def pack(kind: int, sender: int, run: int, tick: int = 0, count: int = 0, payload=b"", flags=0):
+    return HEADER.pack(MAGIC, kind, sender, flags, run, tick, count, len(payload)) + payload
+
+
+def unpack(data: bytes) -> Datagram:
+    """A datagram's header and payload; a BadDatagram if it is not one of ours."""
+    if len(data) < HEADER.size:
+        raise BadDatagram(f"{len(data)} bytes: shorter than a header")
+    magic, kind, sender, flags, run, tick, count, length = HEADER.unpack_from(data)
+    if magic != MAGIC or kind not in KINDS or len(data) != HEADER.size + length:
+        raise BadDatagram("not a lockstep datagram")
+    return Datagram(kind, sender, flags, run, tick, count, data[HEADER.size :])
+
+
+# -- the frames of a tick ----------------------------------------------------------------------
+
+
+def _flags(frame: can.Message) -> int:
+    word = frame.arbitration_id & _ID_MASK
+    if frame.is_extended_id:
+        word |= EXTENDED
+    if frame.is_remote_frame:
+        word |= REMOTE
+    if frame.is_error_frame:
+        word |= ERROR
+    return word
+
+
+def frames_payload(frames: Sequence[can.Message], carried: bool = True) -> bytes:
+    """The frames of a TICK: with their data (``carried``), or a CRC-32 of each in its
+    place."""
+    parts = []
+    for f in frames:
+        data = bytes(f.data)
+        if carried:
+            parts.append(_FRAME.pack(_flags(f), f.dlc, len(data)) + data)
+        else:
+            parts.append(_FRAME.pack(_flags(f), f.dlc, DIGEST) + _CRC.pack(zlib.crc32(data)))
+    return b"".join(parts)
+
+
+def read_frames(payload: bytes, count: int, t: float, wanted=None) -> list[can.Message]:
+    """The frames of a TICK payload as messages stamped ``t`` (only those whose standard ID
+    is in ``wanted``, and every extended one, if given)."""
+    out, pos = [], 0
+    for _ in range(count):
+        word, dlc, n = _FRAME.unpack_from(payload, pos)
+        pos += _FRAME.size
+        if n == DIGEST:
+            raise BadDatagram("a TICK of a bus that carries its own frames")
+        data = payload[pos : pos + n]
+        pos += n
+        ident = word & _ID_MASK
+        extended = bool(word & EXTENDED)
+        if wanted is not None and not extended and ident not in wanted:
+            continue
+        frame = make_frame(t, ident, extended, data)
+        if word & (REMOTE | ERROR):
+            frame.is_remote_frame = bool(word & REMOTE)
+            frame.is_error_frame = bool(word & ERROR)
+            frame.dlc = dlc
+        out.append(frame)
+    if pos != len(payload):
+        raise BadDatagram("a TICK's frames do not fill its payload")
+    return out
+
+
+def read_digests(payload: bytes, count: int) -> list[tuple[int, int]]:
+    """(ID word, CRC-32 of the data) of each frame of a TICK whose frames travel elsewhere."""
+    out, pos = [], 0
+    for _ in range(count):
+        word, _, n = _FRAME.unpack_from(payload, pos)
+        if n != DIGEST:
+            raise BadDatagram("a TICK with frames where digests were expected")
+        (crc,) = _CRC.unpack_from(payload, pos + _FRAME.size)
+        out.append((word & (_ID_MASK | EXTENDED), crc))
+        pos += _FRAME.size + _CRC.size
+    return out
+
+
+def digest(frame: can.Message) -> tuple[int, int]:
+    """What a frame that arrived on the bus is checked against: its ID word and CRC-32."""
+    word = frame.arbitration_id & _ID_MASK | (EXTENDED if frame.is_extended_id else 0)
+    return word, zlib.crc32(bytes(frame.data))
+
+
+# -- the plan and the summaries ------------------------------------------------------------------
+
+
+def pieces(record: dict) -> list[bytes]:
+    """A JSON record, compressed and cut into PLAN pieces."""
+    blob = zlib.compress(json.dumps(record, separators=(",", ":")).encode(), 6)
+    return [blob[i : i + PIECE] for i in range(0, len(blob), PIECE)] or [b""]
+
+
+def joined(parts: Iterable[bytes]) -> dict:
+    try:
+        return json.loads(zlib.decompress(b"".join(parts)))
+    except (zlib.error, ValueError) as exc:
+        raise BadDatagram(f"a plan that does not decode: {exc}") from None
+
+
+def encode_json(value) -> bytes:
+    return json.dumps(value, separators=(",", ":"), allow_nan=False).encode()
+
+
+def decode_json(payload: bytes):
+    try:
+        return json.loads(payload)
+    except ValueError as exc:
+        raise BadDatagram(f"a payload that is not JSON: {exc}") from None
