@@ -1,18 +1,30 @@
-"""Joining a running multi-process or vcan bus from another process (``rbs dump``,
-``rbs monitor``): the shared command-line options and the bus they open."""
+"""Joining a running bus from another process (``rbs dump``, ``rbs monitor``): the shared
+command-line options, and what such a tool hears.
+
+On a multi-process run a tool follows the run's lockstep channel (`cosim.follower`): every
+frame comes with the tick it was sent in, so the tool runs on the run's own clock, however
+late the run is against the wall clock. A bus with no lockstep (a real vehicle's, a replay,
+another tool's frames) gives only frames as they come, stamped by the wall clock: then the
+tool counts by the wall clock, with some tolerance.
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from collections.abc import Callable
 
 import can
 
-from cosim.bus import BusSpec
+from cosim.bus import DEFAULT_PORT, BusSpec
+from cosim.channel import Endpoint
 from cosim.cli import from_env
 from cosim.errors import ConfigError
+from cosim.follower import Follower
 
 LIVE_BUSES = ("udp_multicast", "socketcan")
+DECIDE = 1.0  # s of frames without lockstep traffic after which a bus is taken as foreign
 
 
 def add_live_bus_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,59 +44,94 @@ def add_live_bus_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--port",
         type=int,
-        default=from_env("RBS_PORT", 43113),
-        help="udp_multicast port (default: $RBS_PORT, else 43113)",
+        default=from_env("RBS_PORT", DEFAULT_PORT),
+        help=f"the run's data port; its lockstep channel is on the next (default: $RBS_PORT, "
+        f"else {DEFAULT_PORT})",
     )
     p.add_argument(
         "--timeout",
         type=float,
         metavar="S",
-        help="stop once the bus has been quiet for S seconds after a frame "
-        "(default: run until Ctrl-C)",
+        help="stop once nothing has been heard for S seconds, before the first frame too "
+        "(default: a run's end, else Ctrl-C)",
     )
 
 
-def open_live_bus(args: argparse.Namespace) -> tuple[can.BusABC, str]:
-    """The bus the options name, and its channel."""
-    if args.bus not in LIVE_BUSES:
-        raise ConfigError(f"a running bus is {' or '.join(LIVE_BUSES)}, not {args.bus}")
-    spec = BusSpec(args.bus, args.channel, port=args.port)
-    channel = spec.where
-    bus = spec.open()
-    _enlarge_receive_buffer(bus)  # a tool that falls behind for a moment loses no frame
-    return bus, channel
+class Live:
+    """A running bus as the options name it: `run` calls ``on_tick(tick, frames)`` for every
+    tick of a lockstep run, or ``on_frame(frame)`` for every frame of a bus without one,
+    until the run ends, ``stop()`` says so or nothing has been heard for ``timeout``."""
 
+    def __init__(self, args: argparse.Namespace, db, say: Callable[[str], None] | None = None):
+        if args.bus not in LIVE_BUSES:
+            raise ConfigError(f"a running bus is {' or '.join(LIVE_BUSES)}, not {args.bus}")
+        if args.timeout is not None and not args.timeout > 0:
+            raise ConfigError(f"--timeout must be positive, got {args.timeout}")
+        self.spec = BusSpec(args.bus, args.channel, port=args.port)
+        self.channel = self.spec.where
+        self.timeout = args.timeout
+        self.say = say or (lambda text: print(text, file=sys.stderr, flush=True))
+        self.lockstep = Endpoint(port=self.spec.port + 1)
+        known = [(c.frame_id, c.is_extended) for c in db.codecs]
+        own = self.spec.open() if args.bus == "socketcan" else None
+        self.follower = Follower(self.lockstep, own, known)
+        self.bus: can.BusABC | None = self.spec.open()
+        self.mode: str | None = None  # "run" (its clock) or "wall", once known
+        self.args_bus_udp = args.bus == "udp_multicast"
 
-class Quiet:
-    """Tells when a live bus has been quiet for ``timeout`` seconds after a frame (never,
-    with ``timeout`` None): `heard` at each frame, `over` to ask."""
+    def run(self, on_tick, on_frame, stop: Callable[[], bool] = lambda: False) -> None:
+        where = f"{self.channel}" + (f" port {self.spec.port}" if self.args_bus_udp else "")
+        wait = f" (up to {self.timeout:g} s)" if self.timeout else ""
+        self.say(f"waiting for a run on {self.lockstep} or frames on {where}{wait}")
+        heard = start = time.monotonic()
+        early: list[can.Message] = []  # frames before it is known whose clock to use
+        try:
+            while not stop():
+                if self.mode is None and self.follower.run is not None:
+                    self._decide("run")
+                if self.mode == "run":
+                    for k, frames, foreign in self.follower.poll(0.05):
+                        on_tick(k, [*frames, *foreign])
+                        heard = time.monotonic()
+                    if self.follower.over:
+                        return
+                else:
+                    self.follower.poll(0.0)
+                    frame = self.bus.recv(0.05)
+                    if frame is not None:
+                        heard = time.monotonic()
+                        (early if self.mode is None else []).append(frame)
+                        if self.mode == "wall":
+                            on_frame(frame)
+                    if self.mode is None and early and heard - start > DECIDE:
+                        self._decide("wall")
+                        for frame in early:
+                            on_frame(frame)
+                        early = []
+                quiet = time.monotonic() - max(heard, start)
+                if self.timeout is not None and quiet > self.timeout:
+                    return
+        finally:
+            self.close()
 
-    def __init__(self, timeout: float | None):
-        self.timeout = timeout
-        self.last: float | None = None
+    @property
+    def virtual(self) -> bool:
+        """Whether the frames come on the run's own clock."""
+        return self.mode == "run"
 
-    def heard(self) -> None:
-        self.last = time.monotonic()
+    def _decide(self, mode: str) -> None:
+        self.mode = mode
+        if mode == "run":
+            self.say(f"following the run on {self.lockstep}: on its own clock")
+            self.bus.shutdown()
+            self.bus = None
+        else:
+            self.say(f"no lockstep run on {self.lockstep}: counting by the wall clock")
+            self.follower.close()
 
-    def over(self) -> bool:
-        return (
-            self.timeout is not None
-            and self.last is not None
-            and time.monotonic() - self.last > self.timeout
-        )
-
-
-def _enlarge_receive_buffer(bus: can.BusABC, size: int = 4 << 20) -> None:
-    """A bigger socket buffer for python-can's udp_multicast socket."""
-    import socket
-
-    sock = getattr(getattr(bus, "_multicast", None), "_socket", None)
-    if sock is None:
-        return
-    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
-        if option is not None:
-            try:
-                sock.setsockopt(socket.SOL_SOCKET, option, size)
-                return
-            except OSError:
-                continue
+    def close(self) -> None:
+        if self.mode != "wall":
+            self.follower.close()
+        if self.bus is not None:
+            self.bus.shutdown()
+            self.bus = None

@@ -69,7 +69,8 @@ class Peer:
 
     def send_tick(self, tick: int, frames: Sequence[can.Message]) -> None:
         payload = self.carrier.send(frames)
-        data = wire.pack(wire.TICK, self.me, self.run, tick, len(frames), payload)
+        t = tick * self.dt
+        data = wire.pack(wire.TICK, self.me, self.run, tick, len(frames), payload, time=t)
         self.sent[tick] = data
         self.sent.pop(tick - KEPT, None)
         self.channel.send(data)

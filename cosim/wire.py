@@ -4,12 +4,13 @@ knows them.
 
 Every datagram starts with one header::
 
-    magic "RBS1" | kind u8 | sender u8 | flags u16 | run u64 | tick u32 | count u16 | length u16
+    magic "RBS1" | kind u8 | sender u8 | flags u16 | run u64 | tick u32 | time f64 | count u16
+    | length u16
 
 ``run`` is the run's identity, a random number its scheduler draws: a participant takes no
 datagram of another run (and says so: two runs on one channel). ``sender`` is the
-participant's index (the scheduler's is 255); ``tick`` and ``count`` mean what the kind says;
-``length`` is the payload's.
+participant's index (the scheduler's is 255); ``tick``, ``time`` (the tick's virtual time, s)
+and ``count`` mean what the kind says; ``length`` is the payload's.
 
 - HELLO (a node, run 0 or the run it was started for): "I am up"; payload: its name.
 - PLAN (the scheduler): the run's plan, zlib-compressed JSON, in ``count`` pieces, ``tick``
@@ -41,7 +42,7 @@ import can
 from cosim.frames import make_frame
 
 MAGIC = b"RBS1"
-HEADER = struct.Struct("<4sBBHQIHH")
+HEADER = struct.Struct("<4sBBHQIdHH")
 HELLO, PLAN, READY, START, TICK, NACK, HEARTBEAT, ABORT, BYE, FIN = range(1, 11)
 KINDS = {HELLO, PLAN, READY, START, TICK, NACK, HEARTBEAT, ABORT, BYE, FIN}
 SCHEDULER = 255
@@ -64,22 +65,33 @@ class Datagram:
     flags: int
     run: int
     tick: int
+    time: float
     count: int
     payload: bytes
 
 
-def pack(kind: int, sender: int, run: int, tick: int = 0, count: int = 0, payload=b"", flags=0):
-    return HEADER.pack(MAGIC, kind, sender, flags, run, tick, count, len(payload)) + payload
+def pack(
+    kind: int,
+    sender: int,
+    run: int,
+    tick: int = 0,
+    count: int = 0,
+    payload: bytes = b"",
+    flags: int = 0,
+    time: float = 0.0,
+) -> bytes:
+    header = HEADER.pack(MAGIC, kind, sender, flags, run, tick, time, count, len(payload))
+    return header + payload
 
 
 def unpack(data: bytes) -> Datagram:
     """A datagram's header and payload; a BadDatagram if it is not one of ours."""
     if len(data) < HEADER.size:
         raise BadDatagram(f"{len(data)} bytes: shorter than a header")
-    magic, kind, sender, flags, run, tick, count, length = HEADER.unpack_from(data)
+    magic, kind, sender, flags, run, tick, t, count, length = HEADER.unpack_from(data)
     if magic != MAGIC or kind not in KINDS or len(data) != HEADER.size + length:
         raise BadDatagram("not a lockstep datagram")
-    return Datagram(kind, sender, flags, run, tick, count, data[HEADER.size :])
+    return Datagram(kind, sender, flags, run, tick, t, count, data[HEADER.size :])
 
 
 # -- the frames of a tick ----------------------------------------------------------------------

@@ -5,17 +5,19 @@ monitor's alarms as they happen)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
+import time
 from pathlib import Path
 
 from cosim.cli import from_env
 from cosim.codec import load_file
 from cosim.dump import line
 from cosim.errors import ConfigError
-from cosim.live import Quiet, add_live_bus_arguments, open_live_bus
+from cosim.feed import Feed
+from cosim.live import Live, add_live_bus_arguments
 from cosim.traces import TraceFile
 from diagnosis.online.monitor import BusMonitor
-from diagnosis.online.watch import watch
 from scenarios.nominal import rate_thresholds
 from scenarios.scenario import VEHICLE_DBC, load_scenario
 
@@ -27,7 +29,10 @@ def add_dump_command(sub: argparse._SubParsersAction) -> None:
         description="Join a running bus and print each frame as candump does (absolute "
         "timestamps), followed by its message and signals decoded by dbc/rbs.dbc; or, with "
         "--log, write the frames to a BLF or ASC trace instead (as FILE.part until the end, so "
-        "that FILE is always whole). For a run on one process use `rbs run --dump` instead.",
+        "that FILE is always whole). On a run of the testbed the frames are stamped with the "
+        "run's own time (the tick they were sent in) and the dump ends with the run; on a bus "
+        "with no lockstep, with the time they came. For a run in one process use `rbs run "
+        "--dump` instead.",
     )
     add_live_bus_arguments(p)
     p.add_argument(
@@ -43,38 +48,41 @@ def add_dump_command(sub: argparse._SubParsersAction) -> None:
         "--log",
         type=Path,
         metavar="FILE",
-        help="write the frames to FILE (.blf or .asc, receive timestamps) instead of printing",
+        help="write the frames to FILE (.blf or .asc) instead of printing: stamped with the "
+        "run's time on a run of the testbed, else when they came",
     )
     p.set_defaults(func=_dump)
 
 
 def _dump(args: argparse.Namespace) -> int:
     db = load_file(args.dbc)
-    bus, channel = open_live_bus(args)
-    trace, quiet, seen, keep = None, Quiet(args.timeout), 0, False
+    live = Live(args, db)
+    trace = TraceFile(args.log) if args.log is not None else None
+    seen, keep = [0], False
+
+    def frame(f) -> None:
+        seen[0] += 1
+        if trace is not None:
+            trace.writer.on_message_received(f)
+        elif args.count is None or seen[0] <= args.count:
+            print(line(f, db, live.channel, decode=not args.raw), flush=True)
+
     try:
-        if args.log is not None:
-            trace = TraceFile(args.log)
-            print(f"logging {channel} to {args.log}", file=sys.stderr, flush=True)
-        while (args.count is None or seen < args.count) and not quiet.over():
-            frame = bus.recv(timeout=0.5)
-            if frame is None:
-                continue
-            quiet.heard()
-            if trace is not None:
-                trace.writer.on_message_received(frame)
-            else:
-                print(line(frame, db, channel, decode=not args.raw), flush=True)
-            seen += 1
+        if trace is not None:
+            print(f"logging {live.channel} to {args.log}", file=sys.stderr, flush=True)
+        live.run(
+            lambda _, frames: [frame(f) for f in frames],
+            frame,
+            stop=lambda: args.count is not None and seen[0] >= args.count,
+        )
         keep = True
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM from `docker stop`: keep what was logged
         keep = True
     finally:
-        bus.shutdown()
         if trace is not None:
             trace.close(keep)
             if keep:
-                print(f"logged {seen} frames to {args.log}", file=sys.stderr, flush=True)
+                print(f"logged {seen[0]} frames to {args.log}", file=sys.stderr, flush=True)
     return 0
 
 
@@ -84,22 +92,29 @@ def add_monitor_command(sub: argparse._SubParsersAction) -> None:
         help="watch a running bus and print the bus monitor's alarms as they happen",
         description="Join a running bus (udp_multicast or socketcan) and run the bus monitor "
         "on it: message rates in 1 s windows against thresholds learned from a nominal run, "
-        "alive counters, timeouts. Each alarm is printed as it is raised. Give the run's "
-        "--realtime factor as --speed so that windows are in simulated time.",
+        "alive counters, timeouts. Each alarm is printed as it is raised. On a run of the "
+        "testbed the monitor follows the run's own clock (its lockstep channel, on the port "
+        "above the data port): its windows are the run's 1 s of simulated time, however fast "
+        "or slow the run goes against the wall clock, so a run that falls behind its pace "
+        "raises no alarm, and the monitor stops when the run ends. On a bus with no lockstep "
+        "(a real vehicle, a replay) it counts by the wall clock times --speed, with "
+        "--tolerance slack on the thresholds.",
     )
     add_live_bus_arguments(p)
     p.add_argument(
         "--speed",
         type=float,
         default=from_env("RBS_REALTIME", 1.0),
-        help="the run's real-time factor (default: $RBS_REALTIME, else 1)",
+        help="on a bus with no lockstep run: its pace against real time (default: "
+        "$RBS_REALTIME, else 1)",
     )
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of wall time")
     p.add_argument(
         "--tolerance",
         type=float,
         default=0.1,
-        help="slack on the rate thresholds for wall-clock windows (default: 0.1)",
+        help="on a bus with no lockstep run: slack on the rate thresholds for wall-clock "
+        "windows (default: 0.1)",
     )
     p.add_argument(
         "--scenario",
@@ -114,16 +129,42 @@ def _monitor(args: argparse.Namespace) -> int:
     if not args.speed > 0:
         raise ConfigError(f"--speed must be positive, got {args.speed}")
     scenario = load_scenario(args.scenario)
-    monitor = BusMonitor(
-        load_file(scenario.dbc), rate_thresholds(scenario), tolerance=args.tolerance
-    )
-    bus, channel = open_live_bus(args)
-    print(f"monitoring {channel} at {args.speed:g}x real time", file=sys.stderr, flush=True)
-    try:
-        watch(bus, monitor, scenario.dt, args.speed, args.duration, timeout=args.timeout)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        bus.shutdown()
-    print(f"{len(monitor.alarms)} alarm(s)")
+    db = load_file(scenario.dbc)
+    thresholds = rate_thresholds(scenario)
+    live = Live(args, db)
+    state: dict = {}
+
+    def monitor() -> Feed:
+        """The monitor, made once the clock is known: no slack on the run's own."""
+        if "feed" not in state:
+            tolerance = 0.0 if live.virtual else args.tolerance
+            state["monitor"] = BusMonitor(db, thresholds, tolerance=tolerance)
+            state["feed"] = Feed([state["monitor"]], db, scenario.dt)
+            state["start"], state["shown"] = time.monotonic(), 0
+        return state["feed"]
+
+    def show() -> None:
+        alarms = state["monitor"].alarms
+        for alarm in alarms[state["shown"] :]:
+            print(alarm.line(), flush=True)
+        state["shown"] = len(alarms)
+
+    def on_tick(k: int, frames) -> None:
+        monitor().sent(k, frames)
+        show()
+
+    def on_frame(frame) -> None:  # no run's clock: ticks by the wall clock times --speed
+        feed = monitor()
+        wall = int((time.monotonic() - state["start"]) * args.speed / scenario.dt)
+        feed.sent(max(wall, (feed.next or 0) - 1), [frame])
+        show()
+
+    def over() -> bool:
+        return args.duration is not None and time.monotonic() - begun > args.duration
+
+    begun = time.monotonic()
+    with contextlib.suppress(KeyboardInterrupt):
+        live.run(on_tick, on_frame, stop=over)
+    alarms = state["monitor"].alarms if "monitor" in state else []
+    print(f"{len(alarms)} alarm(s)")
     return 0

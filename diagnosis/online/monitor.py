@@ -102,6 +102,7 @@ class BusMonitor(Node):
         self.loads: list[float] = []  # of each window
         self.arrived: dict[str, float] = {}  # the timestamp of each message's latest frame
         self.late: dict[str, float] = {}  # the most a frame came after its cycle, s
+        self.joined: int | None = None  # the first tick stepped
 
     def on_frame(self, tick: int, frame: can.Message, values) -> None:
         stream = (self._ext if frame.is_extended_id else self._std).get(frame.arbitration_id)
@@ -154,8 +155,10 @@ class BusMonitor(Node):
 
     def step(self, t: float, rx: Inputs):
         k = rx.tick
+        if self.joined is None:
+            self.joined = k  # a monitor that joins a run late sees its first window in part
         if k and k % self.per_window == 0:
-            self._close_window(t)
+            self._close_window(t, whole=k - self.per_window >= self.joined)
         if self.thresholds is not None and k % TIMEOUT_EVERY == 0:
             for name, cycle in self.cycles:
                 if not rx.received(name):
@@ -168,13 +171,13 @@ class BusMonitor(Node):
                     self.silent.discard(name)
         return {}
 
-    def _close_window(self, t: float) -> None:
+    def _close_window(self, t: float, whole: bool = True) -> None:
         self.loads.append(self.bits / (self.window * self.bitrate))
         self.bits = 0
         for stream in self.streams:
             name, n = stream.name, stream.count
             self.seen[name].append(n)
-            if self.thresholds is not None and name in self.thresholds:
+            if whole and self.thresholds is not None and name in self.thresholds:
                 low, high = self.thresholds[name]
                 low, high = low * (1 - self.tolerance), high * (1 + self.tolerance)
                 if n < low:
