@@ -77,6 +77,7 @@ class Live:
         self.follower = Follower(self.lockstep, own, known)
         self.bus: can.BusABC | None = self.spec.open()
         self.mode: str | None = None  # "run" (its clock) or "wall", once known
+        self.undecodable = 0
         self.args_bus_udp = args.bus == "udp_multicast"
 
     def run(self, on_tick, on_frame, stop: Callable[[], bool] = lambda: False) -> None:
@@ -97,7 +98,7 @@ class Live:
                         return
                 else:
                     self.follower.poll(0.0)
-                    frame = self.bus.recv(0.05)
+                    frame = self._recv()
                     if frame is not None:
                         heard = time.monotonic()
                         (early if self.mode is None else []).append(frame)
@@ -113,6 +114,14 @@ class Live:
                     return
         finally:
             self.close()
+
+    def _recv(self) -> can.Message | None:
+        """A frame of the bus, if one comes soon; a datagram that is not one is counted."""
+        try:
+            return self.bus.recv(0.05)
+        except can.CanOperationError:
+            self.undecodable += 1
+            return None
 
     @property
     def virtual(self) -> bool:

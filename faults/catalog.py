@@ -7,6 +7,7 @@ from __future__ import annotations
 import difflib
 import importlib.util
 import inspect
+import sys
 from pathlib import Path
 
 from cosim.errors import ConfigError
@@ -75,7 +76,10 @@ class F12(Babble):
 class F13(ParameterChange):
     name, description, parameter = "F13", "Battery initial SOC fault", "battery_soc_init"
     target = parameter
-    params = {"onset": Param(0.0, "s: an initial-SOC fault is there from the start")}
+    params = {
+        **ParameterChange.params,
+        "onset": Param(0.0, "s: an initial-SOC fault is there from the start", 0.0, 0.0),
+    }
 
 
 class F14(ParameterChange):
@@ -126,7 +130,15 @@ def _from_file(path: Path, cls_name: str) -> type[FaultScript]:
         raise ConfigError(f"fault script {path}: no such file")
     spec = importlib.util.spec_from_file_location(f"rbs_user_fault_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
-    spec.loader.exec_module(module)  # type: ignore[union-attr]
+    sys.modules[spec.name] = module  # type: ignore[union-attr]
+    try:
+        spec.loader.exec_module(module)  # type: ignore[union-attr]
+    except SyntaxError as exc:
+        raise ConfigError(f"fault script {path}:{exc.lineno}: {exc.msg}") from None
+    except SystemExit as exc:
+        raise ConfigError(f"fault script {path}: exits when imported ({exc.code})") from None
+    except Exception as exc:
+        raise ConfigError(f"fault script {path}:{where(exc, path)}: {describe(exc)}") from None
     found = [
         c
         for _, c in inspect.getmembers(module, inspect.isclass)
@@ -140,6 +152,18 @@ def _from_file(path: Path, cls_name: str) -> type[FaultScript]:
             f"{' named ' + cls_name if cls_name else ''}, found {len(found)}"
         )
     return found[0]
+
+
+def where(exc: BaseException, path: Path) -> str:
+    """The line of ``path`` an exception was raised from (its innermost frame there)."""
+    import traceback
+
+    lines = [f.lineno for f in traceback.extract_tb(exc.__traceback__) if Path(f.filename) == path]
+    return str(lines[-1]) if lines else "?"
+
+
+def describe(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
 
 
 def make(spec: str) -> FaultScript:

@@ -23,6 +23,7 @@ class SensorBias(FaultScript):
 
     node = "plant"
     signal: ClassVar[str] = ""
+    params = {"severity": Param(0.1, "Delta: the sensor reads x (1 + Delta)", -1.0, 10.0)}
 
     def on_start(self) -> None:
         self.message = self.db.signal_message[self.signal]
@@ -40,10 +41,14 @@ class ParameterChange(FaultScript):
 
     node = "plant"
     parameter: ClassVar[str] = ""
+    params = {"severity": Param(0.1, "Delta: the parameter becomes X (1 + Delta)", -0.99, 10.0)}
 
     def initial_parameters(self, vehicle: Mapping[str, float]) -> dict[str, float]:
         if self.onset > 0:
             return {}
+        return self.changes(vehicle)
+
+    def changes(self, vehicle: Mapping[str, float]) -> dict[str, float]:
         return {self.parameter: vehicle[self.parameter] * (1 + self.severity)}
 
     def on_start(self) -> None:
@@ -88,8 +93,8 @@ class Drop(_MessageFault):
     messages would carry are dropped, chosen at random."""
 
     params = {
-        "rate": Param(0.12, "share of the frames dropped in each window"),
-        "window": Param(1.0, "s: the window the rate holds in"),
+        "rate": Param(0.12, "share of the frames dropped in each window", 0.0, 1.0),
+        "window": Param(1.0, "s: the window the rate holds in", 0.1, 3600.0),
     }
 
     def on_start(self) -> None:
@@ -116,9 +121,17 @@ class Burst(_MessageFault):
     ``every`` seconds from onset."""
 
     params = {
-        "length": Param(0.5, "s: how long each burst lasts"),
-        "every": Param(10.0, "s: from the start of one burst to the next"),
+        "length": Param(0.5, "s: how long each burst lasts, at most every", 0.0, 3600.0),
+        "every": Param(10.0, "s: from the start of one burst to the next", 0.01, 3600.0),
     }
+
+    def __init__(self, **values: float):
+        super().__init__(**values)
+        if self.values["length"] > self.values["every"]:
+            raise ConfigError(
+                f"fault {self.name}: length={self.values['length']:g} is longer than "
+                f"every={self.values['every']:g}"
+            )
 
     def on_tx(self, name: str, frame: can.Message) -> can.Message | None:
         if name in self.messages and self.active() and self.in_burst(self.now):
@@ -133,7 +146,7 @@ class Babble(_MessageFault):
     """Babbling idiot: the node repeats its message ``rate`` times a second on top of its
     own cycle."""
 
-    params = {"rate": Param(1000.0, "extra frames per second")}
+    params = {"rate": Param(1000.0, "extra frames per second", 0.0, 20_000.0)}
 
     def on_start(self) -> None:
         super().on_start()
@@ -158,7 +171,7 @@ class Stale(_MessageFault):
     """Outdated data: the node sends, in place of each frame of the messages, the one it
     sent ``age`` seconds before (its old alive counter included)."""
 
-    params = {"age": Param(1.0, "s: how old the data are")}
+    params = {"age": Param(1.0, "s: how old the data are", 0.0, 3600.0)}
 
     def on_start(self) -> None:
         super().on_start()

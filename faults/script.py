@@ -22,6 +22,9 @@ from __future__ import annotations
 
 import difflib
 import logging
+import math
+import sys
+import traceback
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -30,7 +33,7 @@ import can
 import numpy as np
 
 from cosim.codec import Database
-from cosim.errors import ConfigError
+from cosim.errors import ConfigError, RbsError, SimulationError
 from cosim.frames import make_frame
 from cosim.node import Hook, Node
 from cosim.runtime import NodeRuntime
@@ -40,16 +43,33 @@ log = logging.getLogger("rbs.fault")
 
 @dataclass(frozen=True)
 class Param:
-    """A fault parameter: default value and what it means."""
+    """A fault parameter: default value, what it means, and the range its mechanism can
+    take (``infinite``: +inf is a value too, as "never")."""
 
     default: float
     help: str
+    low: float = -math.inf
+    high: float = math.inf
+    infinite: bool = False
+
+    def check(self, fault: str, name: str, value: float) -> float:
+        """The value, or a ConfigError naming the fault, the parameter and the value."""
+        if math.isnan(value) or (math.isinf(value) and not (self.infinite and value > 0)):
+            raise ConfigError(f"fault {fault}: {name}={value:g}: must be a finite number")
+        if not self.low <= value <= self.high:
+            raise ConfigError(
+                f"fault {fault}: {name}={value:g} is out of range [{self.low:g}, {self.high:g}] "
+                f"({self.help})"
+            )
+        return value
 
 
+#: Far enough for any drive cycle: ten days, in seconds.
+HORIZON = 864_000.0
 COMMON = {
-    "onset": Param(100.0, "s: when the fault starts"),
-    "end": Param(float("inf"), "s: when it ends (default: never)"),
-    "severity": Param(0.1, "the fault's size (Delta of eq. 30 for sensor and parametric faults)"),
+    "onset": Param(100.0, "s: when the fault starts", 0.0, HORIZON),
+    "end": Param(float("inf"), "s: when it ends (default: never)", 0.0, math.inf, True),
+    "severity": Param(0.1, "the fault's size", -1e6, 1e6),
 }
 
 
@@ -78,7 +98,9 @@ class FaultScript:
                 f"fault {self.name}: no parameter '{unknown[0]}'{hint}; "
                 f"parameters: {', '.join(spec)}"
             )
-        self.values = {k: float(values.get(k, p.default)) for k, p in spec.items()}
+        self.values = {
+            k: p.check(self.name, k, float(values.get(k, p.default))) for k, p in spec.items()
+        }
         if not self.values["end"] > self.values["onset"] >= 0:
             raise ConfigError(
                 f"fault {self.name}: needs 0 <= onset < end, got onset="
@@ -181,33 +203,67 @@ class FaultScript:
         given the vehicle's parameters as built without faults."""
         return {}
 
+    def changes(self, vehicle: Mapping[str, float]) -> dict[str, float]:
+        """Plant parameters this fault sets at its onset: what a run checks against the
+        plant's ranges before it starts."""
+        return {}
+
 
 class _Adapter(Hook):
-    """Puts a FaultScript into a node runtime's hook chain."""
+    """Puts a FaultScript into a node runtime's hook chain. What a script raises ends the
+    run with one line: the script, its line, the error."""
 
     def __init__(self, script: FaultScript):
         self.script = script
 
+    def _failed(self, exc: Exception) -> SimulationError:
+        from faults.catalog import describe
+
+        source = getattr(sys.modules.get(type(self.script).__module__), "__file__", None)
+        frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename == source]
+        at = f" ({frames[-1].filename}:{frames[-1].lineno})" if frames else ""
+        return SimulationError(f"fault {self.script.name}{at}: {describe(exc)}")
+
     def on_start(self, runtime: NodeRuntime) -> None:
         self.script.runtime = runtime
         self.script.dt = runtime.dt
-        self.script.on_start()
+        try:
+            self.script.on_start()
+        except RbsError:
+            raise
+        except Exception as exc:
+            raise self._failed(exc) from exc
 
     def on_tick(self, tick: int, t: float) -> None:
         s = self.script
         s.now = t
-        s.on_tick()
-        if s.timer and t + 1e-9 >= s._next_timer:
-            s._next_timer = t + s.timer
-            s.on_timer()
+        try:
+            s.on_tick()
+            if s.timer and t + 1e-9 >= s._next_timer:
+                s._next_timer = t + s.timer
+                s.on_timer()
+        except RbsError:
+            raise
+        except Exception as exc:
+            raise self._failed(exc) from exc
 
     def on_rx(self, frame: can.Message) -> can.Message | None:
-        name = self.script.message_name(frame)
-        return self.script.on_message(name, frame) if name else frame
+        try:
+            name = self.script.message_name(frame)
+            return self.script.on_message(name, frame) if name else frame
+        except RbsError:
+            raise
+        except Exception as exc:
+            raise self._failed(exc) from exc
 
     def on_tx(self, frame: can.Message) -> can.Message | None:
-        name = self.script.message_name(frame)
-        return self.script.on_tx(name, frame) if name else frame
+        try:
+            name = self.script.message_name(frame)
+            return self.script.on_tx(name, frame) if name else frame
+        except RbsError:
+            raise
+        except Exception as exc:
+            raise self._failed(exc) from exc
 
 
 def hook(script: FaultScript) -> Hook:
@@ -220,10 +276,14 @@ def parse_values(text: str, where: str) -> dict[str, float]:
     values: dict[str, float] = {}
     for item in filter(None, (p.strip() for p in text.split(","))):
         key, sep, raw = item.partition("=")
+        key = key.strip()
         try:
             if not sep:
                 raise ValueError
-            values[key.strip()] = float(raw)
+            value = float(raw)
         except ValueError:
             raise ConfigError(f"{where}: '{item}' is not name=number") from None
+        if key in values:
+            raise ConfigError(f"{where}: '{key}' is given twice")
+        values[key] = value
     return values

@@ -121,15 +121,24 @@ def fmu_path(cache: Path | None = None, cc: str | None = None, rebuild: bool = F
     except BuildError:
         if cc or os.environ.get("CC") or rebuild:
             raise
-        built = sorted(folder.glob(f"{identifier}-{sources_key()}-*.fmu"))
+        built = [p for p in sorted(folder.glob(f"{identifier}-{sources_key()}-*.fmu")) if whole(p)]
         if not built:
             raise
         return built[0]
     target = folder / f"{identifier}-{cache_key(compiler)}.fmu"
-    if rebuild or not target.exists():
+    if rebuild or not target.exists() or not whole(target):
         folder.mkdir(parents=True, exist_ok=True)
         build(target, compiler)
     return target
+
+
+def whole(fmu: Path) -> bool:
+    """Whether a cached FMU is a whole archive (a truncated or damaged one is built anew)."""
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            return zf.testzip() is None
+    except (OSError, zipfile.BadZipFile):
+        return False
 
 
 def build(target: Path, compiler: str) -> None:

@@ -37,7 +37,7 @@ from cosim.errors import ConfigError, SimulationError
 
 log = logging.getLogger("plant.fmu")
 
-_EXTRACTED: dict[Path, str] = {}
+_EXTRACTED: dict[tuple, str] = {}
 _LEVELS = [
     logging.DEBUG,
     logging.WARNING,
@@ -50,10 +50,12 @@ _CTYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
 
 
 def _unzipped(fmu: Path) -> str:
-    """The FMU extracted once per process (many instances share it)."""
-    key = fmu.resolve()
+    """The FMU extracted once per process and file (many instances share it); a rebuilt
+    file is extracted anew."""
+    stat = fmu.stat()
+    key = (fmu.resolve(), stat.st_mtime_ns, stat.st_size)
     if key not in _EXTRACTED:
-        folder = extract(str(key))
+        folder = extract(str(key[0]))
         _EXTRACTED[key] = folder
         atexit.register(shutil.rmtree, folder, ignore_errors=True)
     return _EXTRACTED[key]
@@ -327,3 +329,15 @@ def built_parameters(fmu: Path, parameters: Mapping[str, float]) -> dict[str, fl
             for name, v in p.variables.items()
             if v.causality in ("parameter", "calculatedParameter") and v.type == "Real"
         }
+
+
+def parameter_ranges(fmu: Path) -> dict[str, tuple[float, float, bool]]:
+    """Every parameter of the plant: the range it may take and whether it may change while
+    the plant runs (tunable), from the FMU's model description."""
+    out = {}
+    for v in read_model_description(str(fmu)).modelVariables:
+        if v.causality == "parameter":
+            low = float(v.min) if v.min is not None else -np.inf
+            high = float(v.max) if v.max is not None else np.inf
+            out[v.name] = (low, high, v.variability == "tunable")
+    return out

@@ -20,7 +20,7 @@ from diagnosis.online.monitor import BusMonitor
 from diagnosis.online.residual_node import ResidualMonitor
 from scenarios.nominal import rate_thresholds, reference, residual_thresholds
 from scenarios.options import bitrate, port_of, scenario_arguments, scenario_from
-from scenarios.plan import NODES, build
+from scenarios.plan import NODES, build, never_fire
 from scenarios.run import run, serve_node
 from scenarios.summary import bus_text, heard_text, summary_text
 
@@ -168,6 +168,12 @@ def _run(args: argparse.Namespace) -> int:
         tx_buffers=args.tx_buffers,
     )
     plan = build(scenario)
+    for name in never_fire(plan):
+        print(
+            f"rbs run: warning: fault {name} starts after the run's end "
+            f"({scenario.duration:g} s): it will never fire",
+            file=sys.stderr,
+        )
     out = args.out or Path("runs") / scenario.name
     if external:
         print(

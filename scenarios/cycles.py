@@ -51,31 +51,36 @@ class Cycle:
 
 
 def read_csv(path: Path) -> Cycle:
-    """A cycle from a CSV file with columns time_s and speed_mps."""
+    """A cycle from a CSV file with columns time_s and speed_mps: at least two samples,
+    finite numbers, time increasing, speeds not negative."""
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8") as f:
             rows = list(csv.DictReader(f))
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: a folder, not a drive cycle CSV") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read the drive cycle: {exc.strerror}") from None
+    except (UnicodeDecodeError, csv.Error):
+        raise ConfigError(f"{path}: not a text CSV file") from None
     if not rows or not {"time_s", "speed_mps"} <= set(rows[0]):
         raise ConfigError(f"{path}: a drive cycle needs the columns time_s,speed_mps")
-    try:
-        time = np.array([float(r["time_s"]) for r in rows])
-        speed = np.array([float(r["speed_mps"]) for r in rows])
-    except (TypeError, ValueError):
-        bad = next(i for i, r in enumerate(rows, 2) if not _numbers(r))
-        raise ConfigError(f"{path}: line {bad}: time_s and speed_mps must be numbers") from None
-    if np.any(np.diff(time) <= 0) or not np.all(np.isfinite(speed)):
-        raise ConfigError(f"{path}: time_s must increase and speed_mps be finite")
+    time, speed = np.empty(len(rows)), np.empty(len(rows))
+    for i, r in enumerate(rows):
+        try:
+            time[i], speed[i] = float(r["time_s"]), float(r["speed_mps"])
+        except (TypeError, ValueError):
+            raise ConfigError(
+                f"{path}: line {i + 2}: time_s and speed_mps must be numbers"
+            ) from None
+        if not (np.isfinite(time[i]) and np.isfinite(speed[i])):
+            raise ConfigError(f"{path}: line {i + 2}: time_s and speed_mps must be finite")
+        if speed[i] < 0:
+            raise ConfigError(f"{path}: line {i + 2}: speed_mps = {speed[i]:g}: not negative")
+        if i and time[i] <= time[i - 1]:
+            raise ConfigError(f"{path}: line {i + 2}: time_s = {time[i]:g} must increase")
+    if len(rows) < 2:
+        raise ConfigError(f"{path}: a drive cycle needs two samples at least")
     return Cycle(path.stem, time, speed)
-
-
-def _numbers(row: dict) -> bool:
-    try:
-        float(row["time_s"]), float(row["speed_mps"])
-    except (TypeError, ValueError):
-        return False
-    return True
 
 
 def concatenate(name: str, cycles: list[Cycle], length: float | None = None) -> Cycle:

@@ -10,7 +10,13 @@ from pathlib import Path
 from cosim.bus import BACKENDS
 from cosim.cli import from_env
 from cosim.errors import ConfigError
-from scenarios.scenario import Scenario, check_faults, load_scenario
+from scenarios.scenario import (
+    Scenario,
+    check_duration,
+    check_faults,
+    check_seed,
+    load_scenario,
+)
 
 
 def scenario_arguments(p: argparse.ArgumentParser, bus: str = "rbs_local") -> None:
@@ -71,13 +77,9 @@ def scenario_from(args: argparse.Namespace) -> Scenario:
     scenario = load_scenario(args.scenario)
     changes: dict = {}
     if args.duration is not None:
-        if not args.duration > 0:
-            raise ConfigError(f"--duration must be positive, got {args.duration}")
-        changes["duration"] = args.duration
+        changes["duration"] = check_duration(args.duration, "--duration")
     if args.seed is not None:
-        if args.seed < 0:
-            raise ConfigError(f"--seed must not be negative, got {args.seed}")
-        changes["seed"] = args.seed
+        changes["seed"] = check_seed(args.seed, "--seed")
     if args.no_noise:
         changes["noise"] = False
     if args.dbc is not None:

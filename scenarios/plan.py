@@ -15,6 +15,8 @@ process runs the same vehicle, the same bits.
 from __future__ import annotations
 
 import base64
+import difflib
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,10 +38,10 @@ from ecus.ptc import PowertrainController
 from faults.catalog import make
 from faults.script import FaultScript, hook
 from plant.build import fmu_path
-from plant.instance import built_parameters
+from plant.instance import built_parameters, parameter_ranges
 from plant.node import PlantNode
 from scenarios.cycles import Cycle
-from scenarios.scenario import Scenario
+from scenarios.scenario import MAX_GRADE, Scenario, check_duration, check_seed, run_name
 
 FORMAT = 1
 
@@ -164,8 +166,13 @@ class RunPlan:
 
 def build(scenario: Scenario, fmu: Path | None = None) -> RunPlan:
     """The plan of a scenario: every input checked, the FMU built or found in the cache."""
+    check(scenario)
     db = load_file(scenario.dbc)
+    _check_tick(db, scenario)
     fmu = fmu or fmu_path()
+    ranges = parameter_ranges(fmu)
+    for name, value in scenario.parameters.items():
+        _check_parameter(ranges, name, value, f"{scenario.name}: parameter")
     built = built_parameters(fmu, scenario.parameters)
     overrides: dict[str, float] = {}
     for spec in scenario.faults:
@@ -174,6 +181,12 @@ def build(scenario: Scenario, fmu: Path | None = None) -> RunPlan:
             raise ConfigError(
                 f"fault {script.name}: attaches to node '{script.node}', not in a run"
             )
+        for name, value in script.changes(built).items():
+            _check_parameter(ranges, name, value, f"fault {script.name}: it makes")
+            if script.onset > 0 and not ranges[name][2]:
+                raise ConfigError(
+                    f"fault {script.name}: {name} is fixed at the start; its onset must be 0"
+                )
         overrides.update(script.initial_parameters(built))
     return RunPlan(
         scenario,
@@ -184,6 +197,60 @@ def build(scenario: Scenario, fmu: Path | None = None) -> RunPlan:
         Calibration.from_parameters(built),
         {**scenario.parameters, **overrides},
     )
+
+
+def check(s: Scenario) -> None:
+    """A scenario's fields, however it was made (a file is checked as it is read)."""
+    run_name(s.name, "the scenario's name")
+    check_duration(s.duration, f"{s.name}: duration")
+    check_seed(s.seed, f"{s.name}: seed")
+    if not (0 < s.dt <= 0.1 and abs(round(0.1 / s.dt) * s.dt - 0.1) <= 1e-12):
+        raise ConfigError(f"{s.name}: dt = {s.dt!r} s does not divide the 0.1 s sample period")
+    if not (math.isfinite(s.grade) and abs(s.grade) <= MAX_GRADE):
+        raise ConfigError(f"{s.name}: grade = {s.grade!r} rad: finite, at most {MAX_GRADE} rad")
+    t, v = np.asarray(s.cycle.time), np.asarray(s.cycle.values)
+    if len(t) < 2 or not (np.isfinite(t).all() and np.isfinite(v).all()):
+        raise ConfigError(f"{s.name}: the drive cycle needs two finite samples at least")
+    if np.any(np.diff(t) <= 0) or v.min() < 0:
+        raise ConfigError(f"{s.name}: the drive cycle's time must increase, its speeds be >= 0")
+    for name, value in s.parameters.items():
+        if not math.isfinite(value):
+            raise ConfigError(f"{s.name}: parameter {name} = {value!r}: must be finite")
+
+
+def _check_parameter(ranges, name: str, value: float, where: str) -> None:
+    if name not in ranges:
+        near = difflib.get_close_matches(name, ranges, n=1)
+        hint = f" (did you mean {near[0]}?)" if near else ""
+        raise ConfigError(f"{where} '{name}': the plant has no such parameter{hint}")
+    low, high, _ = ranges[name]
+    if not low <= value <= high:
+        raise ConfigError(
+            f"{where} {name} = {value:g}: out of the plant's range [{low:g}, {high:g}]"
+        )
+
+
+def _check_tick(db: Database, scenario: Scenario) -> None:
+    """Every periodic message of the bus is sent on a whole number of ticks."""
+    for c in db.codecs:
+        if (
+            c.cycle_time
+            and abs(round(c.cycle_time / scenario.dt) * scenario.dt - c.cycle_time) > 1e-9
+        ):
+            raise ConfigError(
+                f"{scenario.name}: dt = {scenario.dt:g} s does not divide {c.name}'s cycle time "
+                f"{c.cycle_time:g} s ({scenario.dbc.name})"
+            )
+        if c.cycle_time and round(c.cycle_time / scenario.dt) < 1:
+            raise ConfigError(
+                f"{scenario.name}: dt = {scenario.dt:g} s is longer than {c.name}'s cycle time "
+                f"{c.cycle_time:g} s ({scenario.dbc.name})"
+            )
+
+
+def never_fire(plan: RunPlan) -> list[str]:
+    """The faults of a plan that start after its run ends."""
+    return [s.name for s in plan.scripts() if s.onset >= plan.scenario.duration]
 
 
 def from_record(record: Mapping[str, Any], fmu: Path | None = None) -> RunPlan:

@@ -8,6 +8,7 @@
     noise = true              # sensor noise, variance 0.6 % of the signal's square
     grade = 0.0               # road grade, rad
     dbc = "my.dbc"            # the bus, default: the testbed's dbc/rbs.dbc
+    max_speed = 70.0          # m/s: a cycle faster than this is refused
 
     faults = ["F9:onset=100"] # faults of Table 2 by name, with parameters (`rbs faults`)
 
@@ -29,6 +30,11 @@ from cosim.errors import ConfigError
 from scenarios.cycles import Cycle, load_cycle
 
 SCENARIO_DIR = Path(__file__).resolve().parent
+#: The longest run: ten days of simulated time, in seconds.
+HORIZON = 864_000.0
+#: The drive cycle's highest speed unless a scenario says otherwise (its max_speed), m/s.
+MAX_SPEED = 70.0
+MAX_GRADE = 0.5  # rad
 #: The testbed's bus: Table 1 of the paper and what closes the loop (see the README).
 VEHICLE_DBC = SCENARIO_DIR.parent / "dbc" / "rbs.dbc"
 FIELDS = {
@@ -114,25 +120,17 @@ def resolve(spec: str | Path) -> Path:
 
 
 def load_scenario(spec: str | Path) -> Scenario:
-    """Reads and checks a scenario file."""
+    """Reads and checks a scenario file: every field and every sample of its drive cycle,
+    each fault and its parameters; a bad one gets one line naming the file and the field."""
     path = resolve(spec)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    unknown = sorted(set(data) - FIELDS)
-    if unknown:
+    data = _read(path)
+    cycle = _cycle(path, data)
+    top = _number(path, "max_speed", data.get("max_speed", MAX_SPEED), positive=True)
+    if cycle.values.max() > top:
         raise ConfigError(
-            f"{path}: unknown field '{unknown[0]}'; fields: {', '.join(sorted(FIELDS))}"
+            f"{path}: field 'cycle': a speed of {cycle.values.max():g} m/s, above max_speed = "
+            f"{top:g} m/s (set max_speed in the scenario if it is meant)"
         )
-    if "cycle" not in data:
-        raise ConfigError(f"{path}: field 'cycle' is missing")
-    if not isinstance(data["cycle"], str):
-        raise ConfigError(f"{path}: field 'cycle': must be a name or a CSV path")
-    try:
-        cycle = load_cycle(data["cycle"], base=path.parent)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: field 'cycle': {exc}") from None
     params = data.get("parameters", {})
     if not isinstance(params, dict):
         raise ConfigError(f"{path}: field 'parameters': must be a table of name = number")
@@ -142,30 +140,82 @@ def load_scenario(spec: str | Path) -> Scenario:
             f'{path}: field \'faults\': must be a list of fault names, as "F9" or "F9:onset=100"'
         )
     check_faults(faults, f"{path}: field 'faults'")
-    seed = data.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"{path}: field 'seed': must be a non-negative integer, got {seed!r}")
     noise = data.get("noise", True)
     if not isinstance(noise, bool):
         raise ConfigError(f"{path}: field 'noise': must be true or false, got {noise!r}")
-    scenario = Scenario(
+    grade = _number(path, "grade", data.get("grade", 0.0))
+    if abs(grade) > MAX_GRADE:
+        raise ConfigError(f"{path}: field 'grade': {grade:g} rad is steeper than {MAX_GRADE} rad")
+    return Scenario(
         name=run_name(str(data.get("name", path.stem)), f"{path}: field 'name'"),
         cycle=cycle,
-        duration=_number(path, "duration", data.get("duration", cycle.duration), positive=True),
-        dt=_number(path, "dt", data.get("dt", 0.01), positive=True),
-        seed=seed,
+        duration=check_duration(
+            _number(path, "duration", data.get("duration", cycle.duration), positive=True),
+            f"{path}: field 'duration'",
+        ),
+        dt=_tick(path, data.get("dt", 0.01)),
+        seed=check_seed(data.get("seed", 0), f"{path}: field 'seed'"),
         noise=noise,
-        grade=_number(path, "grade", data.get("grade", 0.0)),
+        grade=grade,
         parameters={k: _number(path, f"parameters.{k}", v) for k, v in params.items()},
         faults=faults,
         source=path,
         dbc=_dbc(path, data.get("dbc")),
     )
-    if abs(round(0.1 / scenario.dt) * scenario.dt - 0.1) > 1e-12:
+
+
+def _read(path: Path) -> dict:
+    if path.is_dir():
+        raise ConfigError(f"{path}: a folder, not a scenario file")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a text file (a scenario is TOML)") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the scenario: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    unknown = sorted(set(data) - FIELDS)
+    if unknown:
         raise ConfigError(
-            f"{path}: field 'dt': must divide the 0.1 s sampling period, got {scenario.dt}"
+            f"{path}: unknown field '{unknown[0]}'; fields: {', '.join(sorted(FIELDS))}"
         )
-    return scenario
+    return data
+
+
+def _cycle(path: Path, data: dict) -> Cycle:
+    if "cycle" not in data:
+        raise ConfigError(f"{path}: field 'cycle' is missing")
+    if not isinstance(data["cycle"], str):
+        raise ConfigError(f"{path}: field 'cycle': must be a name or a CSV path")
+    try:
+        return load_cycle(data["cycle"], base=path.parent)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: field 'cycle': {exc}") from None
+
+
+def _tick(path: Path, value: Any) -> float:
+    dt = _number(path, "dt", value, positive=True)
+    if dt < 1e-4 or abs(round(0.1 / dt) * dt - 0.1) > 1e-12:
+        raise ConfigError(
+            f"{path}: field 'dt': must divide the 0.1 s sampling period (0.1 ms at least), got {dt}"
+        )
+    return dt
+
+
+def check_duration(value: float, where: str) -> float:
+    """A run's length: positive, finite and at most `HORIZON` seconds."""
+    if not 0 < value <= HORIZON:
+        raise ConfigError(
+            f"{where}: must be a positive number of seconds up to {HORIZON:g}, got {value:g}"
+        )
+    return value
+
+
+def check_seed(value: Any, where: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**63:
+        raise ConfigError(f"{where}: must be an integer from 0 to 2**63 - 1, got {value!r}")
+    return value
 
 
 def _dbc(path: Path, value: Any) -> Path:

@@ -21,7 +21,7 @@ from faults.catalog import split
 from scenarios.scenario import Scenario, load_scenario
 
 NOMINAL = "nominal"
-RUNS, RECORDS = "runs", "cases"
+RUNS, RECORDS, LOGS = "runs", "cases", "logs"
 
 
 @dataclass(frozen=True)
@@ -89,3 +89,11 @@ def is_done(out: Path, name: str) -> bool:
 def read(out: Path, name: str) -> dict[str, Any]:
     """A done case's record: its ``alarms`` (the bus monitor's, as dicts) and wall time."""
     return json.loads(_record_path(out, name).read_text())
+
+
+def write_log(out: Path, name: str, text: str) -> Path:
+    """What went wrong in a case, in full: ``DATASET/logs/<case>.log``."""
+    path = out / LOGS / f"{name}.log"
+    with atomic_write(path) as f:
+        f.write(text)
+    return path

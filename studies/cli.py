@@ -70,19 +70,32 @@ def _diagnose(args: argparse.Namespace) -> int:
             raise ConfigError("--train and --test go together")
         out = args.out or args.test / "diagnosis"
         text, _ = transfer_study(
-            [load_dataset(d) for d in args.train], load_dataset(args.test), out, args.methods
+            [_load(d) for d in args.train], _load(args.test), out, args.methods
         )
         print(text)
         return 0
     if len(args.dataset) != 1:
         raise ConfigError("name one data set (made by rbs matrix)")
-    ds = load_dataset(args.dataset[0])
+    ds = _load(args.dataset[0])
     if args.save_model:
         print(save_model(ds, args.methods, args.save_model))
         return 0
     out = args.out or args.dataset[0] / "diagnosis"
     print(table4_text(ds, out, args.methods, args.seed))
     return 0
+
+
+def _load(path: Path):
+    """A data set, or what is done of one (saying what is missing)."""
+    ds = load_dataset(path, partial=True)
+    if ds.failed:
+        shown = ", ".join(ds.failed[:6]) + (", ..." if len(ds.failed) > 6 else "")
+        print(
+            f"{path}: {len(ds.failed)} case(s) not done ({shown}): diagnosing the "
+            f"{len(ds)} patterns there are",
+            file=sys.stderr,
+        )
+    return ds
 
 
 def table4_text(ds, out: Path, methods=None, seed: int = 0) -> str:

@@ -156,16 +156,22 @@ class Dataset:
     period: float
     rates: np.ndarray  # patterns x messages x 1 s windows: frames counted
     counters: np.ndarray  # patterns x messages x 1 s windows: 1 where the counter alarmed
-    failed: list[str]  # cases that did not run (their patterns are not in it)
+    failed: list[str]  # cases not done (their patterns are left out)
 
     def fault_sets(self) -> list[set[int]]:
         """The faults of each pattern, by number."""
         return [set(np.flatnonzero(row).tolist()) for row in self.faults]
 
+    rows: np.ndarray | None = None  # the rows of the arrays these patterns are (all: None)
+
     @property
     def X(self) -> np.ndarray:
         if not hasattr(self, "_x"):
-            self._x = np.asarray(_group(self.path, "r")["X"][:])
+            x = _group(self.path, "r")["X"]
+            every = self.rows is None or len(self.rows) == x.shape[0]
+            self._x = (
+                np.asarray(x[:]) if every else np.asarray(x.get_orthogonal_selection((self.rows,)))
+            )
         return self._x
 
     def run(self, pattern: int) -> Path:
@@ -183,31 +189,39 @@ class Dataset:
         return len(self.label)
 
 
-def load_dataset(path: str | Path) -> Dataset:
-    """A complete data set; a ConfigError names the folder when it is not one or not done."""
+def load_dataset(path: str | Path, partial: bool = False) -> Dataset:
+    """A complete data set, or with ``partial`` the patterns of the cases that are done (its
+    ``failed`` names the others); a ConfigError names the folder when it is not one."""
     path = Path(path)
     meta = read_record(path)
     if meta is None or not (path / ARRAYS).exists():
         raise ConfigError(f"{path}: not a data set (no {RECORD}; make one with rbs matrix)")
     if meta.get("format") != FORMAT:
         raise ConfigError(f"{path}: a data set of format {meta.get('format')}; remake it")
-    if not meta.get("complete"):
-        failed = ", ".join(meta.get("failed", [])) or "it was stopped"
-        raise ConfigError(f"{path}: the data set is incomplete ({failed}); rerun rbs matrix")
     g = _group(path, "r")
     a = g.attrs
-    arrays = {k: np.asarray(g[k][:]) for k in ("label", "case", "profile", "copy", "seed")}
-    return Dataset(
+    cases = list(a["cases"])
+    done = np.array([case_records.is_done(path, c) for c in cases])
+    if not done.all() and not partial:
+        failed = ", ".join(meta.get("failed", [])) or "it was stopped"
+        raise ConfigError(f"{path}: the data set is incomplete ({failed}); rerun rbs matrix")
+    rows = np.flatnonzero(done[np.asarray(g["case"][:])])
+    if not len(rows):
+        raise ConfigError(f"{path}: no case of the data set is done yet; run rbs matrix")
+    arrays = {k: np.asarray(g[k][:])[rows] for k in ("label", "case", "profile", "copy", "seed")}
+    ds = Dataset(
         path=path,
         **arrays,
-        faults=np.asarray(g["faults"][:]),
-        cases=list(a["cases"]),
+        faults=np.asarray(g["faults"][:])[rows],
+        cases=cases,
         profiles=list(a["profiles"]),
         signals=list(a["signals"]),
         messages=list(a["messages"]),
         reference=np.asarray(g["reference"][:]),
         period=float(a["period"]),
-        rates=np.asarray(g["rates"][:]),
-        counters=np.asarray(g["counters"][:]),
-        failed=list(meta.get("failed", [])),
+        rates=np.asarray(g["rates"][:])[rows],
+        counters=np.asarray(g["counters"][:])[rows],
+        failed=[c for c, d in zip(cases, done, strict=True) if not d],
     )
+    ds.rows = rows
+    return ds

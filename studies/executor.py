@@ -3,11 +3,13 @@ interface."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 
 from cosim.errors import ConfigError
+from cosim.node_process import die_with_parent
 
 
 class Executor:
@@ -34,7 +36,12 @@ class Executor:
             if self.workers < 1:
                 raise ConfigError(f"--workers must be 1 or more, got {self.workers}")
             self.client = None
-            self.pool = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"))
+            self.pool = ProcessPoolExecutor(
+                self.workers,
+                mp_context=get_context("spawn"),
+                initializer=die_with_parent,  # a killed matrix leaves no worker behind
+                initargs=(os.getpid(),),
+            )
         return self
 
     def map(self, fn, items: Iterable, *args) -> list:

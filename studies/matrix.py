@@ -33,8 +33,9 @@ from diagnosis.online.monitor import BusMonitor, counter_alarms
 from faults.catalog import CATALOG, make, split
 from faults.script import parse_values
 from scenarios.nominal import rate_thresholds, reference
+from scenarios.plan import build
 from scenarios.run import run
-from scenarios.scenario import load_scenario
+from scenarios.scenario import check_duration, load_scenario
 from studies import cases as records
 from studies import dataset
 from studies.cases import NOMINAL, Case, case_seed
@@ -73,8 +74,15 @@ def plan(
     seed: int = 0,
     trace: bool = False,
 ) -> MatrixPlan:
-    """The cases of a matrix: every profile x (nominal + every fault). ``severity`` and
-    ``onset`` are applied to every fault that does not set them itself."""
+    """The cases of a matrix: every profile x (nominal + every fault), each checked before
+    any runs: a fault that would start after its run ends, the same case twice, a bad
+    profile or parameter, all fail here, in one line. ``severity`` and ``onset`` are applied
+    to every fault that does not set them itself and can take them (an onset fixed at the
+    start, as F13's, stays: `fixed_onsets` names those)."""
+    if noise_copies < 1:
+        raise ConfigError(f"--noise-copies must be 1 or more, got {noise_copies}")
+    if duration is not None:
+        check_duration(duration, "--duration")
     if faults is None:
         faults = list(CATALOG)
     specs = [
@@ -82,14 +90,48 @@ def plan(
         for spec in faults
         if spec != NOMINAL
     ]
-    if noise_copies < 1:
-        raise ConfigError(f"--noise-copies must be 1 or more, got {noise_copies}")
+    twice = next((s for i, s in enumerate(specs) if s in specs[:i]), None)
+    if twice is not None:
+        raise ConfigError(f"--faults: {twice} is given twice (it would be the same case)")
     cases = []
     for profile in profiles:
-        load_scenario(profile)  # a bad profile fails here, naming it, before any work
+        scenario = load_scenario(profile)  # a bad profile fails here, naming it
+        length = duration or scenario.duration
         for fault in [NOMINAL, *specs]:
-            cases.append(Case(profile, fault, duration, case_seed(profile, fault, seed)))
+            case = Case(profile, fault, duration, case_seed(profile, fault, seed))
+            _check_fires(case, length)
+            cases.append(case)
+    names = [c.name for c in cases]
+    twice = next((n for i, n in enumerate(names) if n in names[:i]), None)
+    if twice is not None:
+        raise ConfigError(f"--profiles: two cases are both named {twice}: give each a name")
     return MatrixPlan(cases, noise_copies, trace)
+
+
+def fixed_onsets(faults: Sequence[str] | None) -> list[str]:
+    """The faults whose onset a matrix-wide --onset leaves as it is (fixed at the start)."""
+    names = [split(p)[0] for f in (faults or CATALOG) for p in f.split("+")]
+    return sorted({n for n in names if n in CATALOG and _fixed(CATALOG[n])}, key=names.index)
+
+
+def _fixed(cls) -> bool:
+    p = cls.spec()["onset"]
+    return p.low == p.high
+
+
+def _check_fires(case: Case, length: float) -> None:
+    """A case's faults all start inside its run, and its plan builds (parameters in range)."""
+    for spec in case.faults:
+        script = make(spec)
+        if script.onset >= length:
+            raise ConfigError(
+                f"case {case.name}: {script.name} starts at {script.onset:g} s, when its "
+                f"{length:g} s run has ended: it would never fire (give an --onset inside it)"
+            )
+    try:
+        build(case.scenario())
+    except ConfigError as exc:
+        raise ConfigError(f"case {case.name}: {exc}") from None
 
 
 def _spec(spec: str, severity: float | None, onset: float | None) -> str:
@@ -99,9 +141,9 @@ def _spec(spec: str, severity: float | None, onset: float | None) -> str:
     params = parse_values(text, f"fault {name}")
     if severity is not None:
         params.setdefault("severity", severity)
-    if onset is not None:
+    if onset is not None and not _fixed(CATALOG[name]):
         params.setdefault("onset", onset)
-    extra = ",".join(f"{k}={v:g}" for k, v in params.items())
+    extra = ",".join(f"{k}={v:.12g}" for k, v in params.items())
     spec = f"{name}:{extra}" if extra else name
     make(spec)  # a bad parameter fails here, naming it
     return spec
@@ -155,10 +197,13 @@ def run_case(out: Path, index: int, case: Case, noise_copies: int, trace: bool) 
 
 
 def _safe(out: Path, index: int, case: Case, copies: int, trace: bool) -> tuple[int, dict | str]:
+    """A case run in a worker: its record, or what went wrong in one line (the traceback
+    goes to the case's log in the data set)."""
     try:
         return index, run_case(out, index, case, copies, trace)
-    except Exception:
-        return index, traceback.format_exc(limit=4)
+    except Exception as exc:
+        log = records.write_log(out, case.name, traceback.format_exc())
+        return index, f"{type(exc).__name__}: {exc} (the traceback: {log})".replace("\n", " ")
 
 
 def _reference(profile: str, duration: float | None) -> np.ndarray:
@@ -201,7 +246,7 @@ def run_matrix(
             done += 1
             if isinstance(summary, str):
                 failed.append(p.cases[index].name)
-                report(f"case {p.cases[index].name} failed:\n{summary}")
+                report(f"case {p.cases[index].name} failed: {summary}")
             if progress is not None:
                 progress(done, len(p.cases))
     record = _write_record(out, p, complete=not failed, failed=failed)

@@ -12,13 +12,14 @@ import numpy as np
 import pywt
 from tqdm import tqdm
 
+from cosim.errors import ConfigError
 from cosim.files import atomic_write
 from diagnosis.features import LEVEL, WAVELET
 from scenarios.nominal import residual_thresholds
 from scenarios.scenario import load_scenario
 from studies.dataset import ARRAYS, Dataset, load_dataset
 from studies.figures import figures
-from studies.matrix import NOISE_COPIES, PROFILES, plan, random_pairs, run_matrix
+from studies.matrix import NOISE_COPIES, PROFILES, fixed_onsets, plan, random_pairs, run_matrix
 from studies.scoring import score, summary, table
 
 
@@ -124,11 +125,15 @@ def run_matrix_command(args: argparse.Namespace) -> int:
         args.seed,
         args.trace,
     )
-    workers = args.workers or os.cpu_count() or 1
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise ConfigError(f"--workers must be 1 or more, got {workers}")
     where = args.scheduler or f"{workers} local worker(s)"
+    kept = fixed_onsets(faults) if args.onset is not None else []
+    note = f"; {', '.join(kept)} kept at onset 0 (fixed at the start)" if kept else ""
     print(
         f"{len(p.cases)} runs x {p.noise_copies} noise copies = {p.patterns} patterns "
-        f"on {where} -> {args.out}"
+        f"on {where} -> {args.out}{note}"
     )
     bar = tqdm(total=len(p.cases), unit="run", disable=not sys.stderr.isatty())
 
@@ -143,7 +148,10 @@ def run_matrix_command(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     if record["failed"]:
-        print(f"failed: {', '.join(record['failed'])} (the others are done; rerun to retry)")
+        print(
+            f"failed: {', '.join(record['failed'])} (the others are done and can be diagnosed; "
+            "rerun the same command to retry these)"
+        )
         return 1
     print(f"matrix done in {record['wall_time']:.1f} s")
     ds = load_dataset(args.out)

@@ -27,6 +27,10 @@ NOTE = (
 )
 
 
+#: Patterns of each class a 5x2cv needs: two halves, each holding three for the inner CV.
+FEWEST = 6
+
+
 def pick(names: Sequence[str] | None, layout) -> dict[str, object]:
     found = ev.methods(layout)
     if not names:
@@ -51,9 +55,16 @@ def table4_study(
     """5x2cv of the methods on a data set: Table 4, the paired tests, confusion PNGs, JSON and
     Markdown in ``out``; returns the printed text and the record."""
     started = time.monotonic()
-    P = pattern_matrix(ds)
     y = ds.label.astype(int)
-    classes = np.unique(y)
+    classes, counts = np.unique(y, return_counts=True)
+    if counts.min() < FEWEST:
+        few = class_names([classes[np.argmin(counts)]])[0]
+        raise ConfigError(
+            f"{ds.path}: 5x2 cross-validation needs {FEWEST} patterns of each class at least "
+            f"(half of them train, and the methods' own 3-fold search splits those); {few} has "
+            f"{counts.min()}: make the data set with more --noise-copies"
+        )
+    P = pattern_matrix(ds)
     candidates = pick(names, layout_of(ds))
     results = ev.cross_validate(P, y, candidates, ev.splits(y, seed), classes, progress)
     summaries = {n: r.summary() for n, r in results.items()}

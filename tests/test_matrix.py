@@ -91,21 +91,27 @@ def test_a_killed_matrix_resumes_and_ends_as_if_never_stopped(pooled, tmp_path):
     assert np.array_equal(load_dataset(out).X, load_dataset(pooled[0]).X)
 
 
-def test_a_failing_case_is_named_and_the_others_finish(tmp_path):
+def test_a_case_failing_at_run_time_is_named_in_one_line_and_the_others_finish(tmp_path):
     reports = []
-    # a wheel radius below the FMU's range: the plant refuses it at the onset
-    p = plan(["profile1"], ["F9:onset=5", "F14:onset=5,severity=-2"], noise_copies=1, duration=10.0)
-    record = run_matrix(tmp_path, p, workers=2, report=reports.append)
+    p = plan(["profile1"], ["F9:onset=5", "F14:onset=5"], noise_copies=1, duration=10.0)
     bad = p.cases[2].name
-    assert record["failed"] == [bad]
-    assert any(f"case {bad} failed" in r and "wheel_radius" in r for r in reports)
-    assert (tmp_path / "cases" / f"{p.cases[1].name}.json").exists()
-    assert not record["complete"]
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / bad).write_text("in the way")  # its run folder cannot be made
+    record = run_matrix(tmp_path, p, workers=2, report=reports.append)
+    assert record["failed"] == [bad] and not record["complete"]
+    line = next(r for r in reports if f"case {bad} failed" in r)
+    assert "\n" not in line and "is a file" in line
+    log = tmp_path / "logs" / f"{bad}.log"
+    assert str(log) in line and "Traceback" in log.read_text()
+    ds = load_dataset(tmp_path, partial=True)  # what is done stays readable
+    assert ds.failed == [bad] and len(ds) == 2 and ds.X.shape[0] == 2
+    with pytest.raises(ConfigError, match="incomplete"):
+        load_dataset(tmp_path)
 
 
 def test_another_plan_in_the_same_folder_is_refused(pooled):
     with pytest.raises(ConfigError, match="another plan"):
-        run_matrix(pooled[0], plan(["profile1"], ["F2"], noise_copies=2, duration=20.0))
+        run_matrix(pooled[0], plan(["profile1"], ["F2:onset=5"], noise_copies=2, duration=20.0))
 
 
 def test_bad_options_name_what_is_wrong():
@@ -115,6 +121,45 @@ def test_bad_options_name_what_is_wrong():
         plan(faults=["F9:bogus=1"])
     with pytest.raises(ConfigError, match="--noise-copies"):
         plan(noise_copies=0)
+
+
+@pytest.mark.parametrize(
+    "kw, message",
+    [
+        ({"faults": ["F9"], "duration": 10.0}, "starts at 100 s, when its 10 s run has ended"),
+        ({"faults": ["F9:onset=5", "F9:onset=5"]}, "given twice"),
+        ({"faults": ["F14:onset=5,severity=-0.9"], "duration": 10.0}, "out of the plant's range"),
+        ({"faults": ["F2:onset=1,severity=nan"], "duration": 10.0}, "must be a finite number"),
+        ({"severity": float("nan"), "duration": 10.0, "onset": 1.0}, "must be a finite number"),
+        ({"duration": -1.0}, "--duration: must be a positive number"),
+        ({"profiles": ["nosuch"]}, "no scenario 'nosuch'"),
+    ],
+)
+def test_a_matrix_that_cannot_run_is_refused_before_any_case(tmp_path, kw, message):
+    with pytest.raises(ConfigError, match=message):
+        plan(**{"profiles": ["profile1"], **kw})
+    assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_a_matrix_wide_onset_keeps_an_onset_fixed_at_the_start():
+    p = plan(["profile1"], ["F9", "F13"], noise_copies=1, duration=400.0, onset=333.0)
+    assert [c.fault for c in p.cases] == ["nominal", "F9:onset=333", "F13"]
+    out = subprocess.run(
+        rbs_cmd(
+            "matrix",
+            "--profiles",
+            "profile1",
+            "--faults",
+            "F13",
+            "--onset",
+            "333",
+            "--duration",
+            "-1",
+        ),
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 2 and out.stderr.count("\n") == 1
 
 
 def test_rbs_matrix_scores_detection_and_draws_the_figures(tmp_path):

@@ -40,7 +40,7 @@ def test_user_csv_relative_to_the_scenario(tmp_path):
         ('cycle = "udds"\nspeed = 3\n', "unknown field 'speed'"),
         ("duration = 10\n", "field 'cycle' is missing"),
         ('cycle = "nowhere"\n', "field 'cycle': no drive cycle 'nowhere'"),
-        ('cycle = "udds"\nseed = 1.5\n', "field 'seed': must be a non-negative integer"),
+        ('cycle = "udds"\nseed = 1.5\n', "field 'seed': must be an integer from 0"),
         ('cycle = "udds"\nnoise = "yes"\n', "field 'noise': must be true or false"),
         ('cycle = "udds"\n[parameters]\nwheel_radius = "big"\n', "field 'parameters.wheel_radius'"),
         ('cycle = "udds"\ndt = 0.03\n', "field 'dt': must divide the 0.1 s sampling period"),
