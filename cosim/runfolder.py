@@ -51,7 +51,11 @@ class RunFolder:
         self.path = Path(path)
         self.written: list[str] = []
         self.record: dict[str, Any] = {}
-        if self.path.exists() and not self.path.is_dir():
+        try:
+            is_file = self.path.exists() and not self.path.is_dir()
+        except OSError as exc:
+            raise ConfigError(f"{self.path}: cannot make the run folder: {exc.strerror}") from None
+        if is_file:
             raise ConfigError(f"{self.path}: is a file, not a run folder")
         if join:
             self._mkdir()

@@ -76,9 +76,12 @@ class Scheduler:
 
     def _handle(self, d: wire.Datagram) -> None:
         if d.run not in (0, self.run):
+            if d.kind != wire.TICK:
+                return  # another run's control (it is starting up): not ours, not a danger
             raise SimulationError(
-                f"another run is on the lockstep channel {self.where} (port {self.where.port}): "
-                "give this run a port of its own (--port) or stop the other"
+                f"another run is on the lockstep channel {self.where}: its frames would mix "
+                f"with this run's; give this run a port of its own (--port {self.where.port + 1})"
+                " or stop the other"
             )
         if not 0 <= d.sender < len(self.names):
             return
