@@ -59,11 +59,13 @@ services:
   plant:
     <<: *node
     command: rbs node plant
-  # attached to the live bus as a tester would be: alarms in the service's log
+  # attached to the live bus as a tester would be, on the run's own clock: alarms in the
+  # service's log; it ends with the run
   monitor:
     <<: *node
-    command: rbs monitor --timeout 5
-  # the bus to a BLF trace, whole once the bus has been quiet for 5 s (or at docker stop)
+    command: rbs monitor
+  # the bus to a BLF trace, stamped with the run's time, whole once the run ends (or at
+  # docker stop)
   logger:
     <<: *node
-    command: rbs dump --log runs/bus.blf --timeout 5
+    command: rbs dump --log runs/bus.blf

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from cosim.errors import ConfigError
 from faults.mechanisms import Babble, Burst, Drop, ParameterChange, SensorBias, Stale
-from faults.script import FaultScript, Param, parse_values
+from faults.script import FaultScript, Param, describe, parse_values
 
 
 class F2(SensorBias):
@@ -160,10 +160,6 @@ def where(exc: BaseException, path: Path) -> str:
 
     lines = [f.lineno for f in traceback.extract_tb(exc.__traceback__) if Path(f.filename) == path]
     return str(lines[-1]) if lines else "?"
-
-
-def describe(exc: BaseException) -> str:
-    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
 
 
 def make(spec: str) -> FaultScript:

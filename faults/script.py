@@ -217,8 +217,6 @@ class _Adapter(Hook):
         self.script = script
 
     def _failed(self, exc: Exception) -> SimulationError:
-        from faults.catalog import describe
-
         source = getattr(sys.modules.get(type(self.script).__module__), "__file__", None)
         frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename == source]
         at = f" ({frames[-1].filename}:{frames[-1].lineno})" if frames else ""
@@ -264,6 +262,11 @@ class _Adapter(Hook):
             raise
         except Exception as exc:
             raise self._failed(exc) from exc
+
+
+def describe(exc: BaseException) -> str:
+    """An exception as one line: its type and message."""
+    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
 
 
 def hook(script: FaultScript) -> Hook:

@@ -15,6 +15,7 @@ from cosim.cli import from_env
 from cosim.dump import Dump
 from cosim.errors import ConfigError
 from cosim.node_process import die_with_parent
+from cosim.runfolder import RunFolder
 from cosim.timedbus import DEFAULT_TX_BUFFERS
 from diagnosis.online.monitor import BusMonitor
 from diagnosis.online.residual_node import ResidualMonitor
@@ -153,28 +154,15 @@ def _node(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     scenario = scenario_from(args)
-    if args.realtime is not None and not args.realtime > 0:
-        raise ConfigError(f"--realtime must be positive, got {args.realtime}")
-    if not args.wait > 0:
-        raise ConfigError(f"--wait must be positive, got {args.wait}")
-    external = args.nodes == "external"
-    if external and args.bus not in MULTI_PROCESS:
-        raise ConfigError(f"--nodes external needs --bus {' or '.join(MULTI_PROCESS)}")
-    bus = BusSpec(
-        args.bus,
-        args.channel,
-        port=port_of(args.port),
-        bitrate=bitrate(args.bitrate),
-        tx_buffers=args.tx_buffers,
-    )
+    bus, external = _bus_of(args)
     plan = build(scenario)
+    folder = RunFolder(args.out or Path("runs") / scenario.name)  # before any long work
     for name in never_fire(plan):
         print(
             f"rbs run: warning: fault {name} starts after the run's end "
             f"({scenario.duration:g} s): it will never fire",
             file=sys.stderr,
         )
-    out = args.out or Path("runs") / scenario.name
     if external:
         print(
             f"waiting up to {args.wait:g} s for nodes {', '.join(NODES)} on port {args.port}",
@@ -193,7 +181,7 @@ def _run(args: argparse.Namespace) -> int:
     try:
         result = run(
             plan,
-            out,
+            folder,
             bus,
             trace=args.trace,
             realtime=args.realtime,
@@ -205,17 +193,41 @@ def _run(args: argparse.Namespace) -> int:
         )
     finally:
         bar.close()
-    print(
-        f"{scenario.name}: {scenario.duration:g} s on {args.bus} in {result.wall_time:.1f} s "
-        f"({scenario.duration / result.wall_time:.0f}x real time)"
-    )
-    print(summary_text(result.summary.get("plant", {})))
-    if "bus" in result.summary:
-        print(bus_text(result.summary["bus"], plan.db))
-    if monitors:
-        print(_alarms_text(monitors, result.summary["monitor"]))
-    print(f"wrote {out}")
+    print(_report(result, scenario, args.bus, plan.db, monitors))
+    print(f"wrote {folder.path}")
     return 0
+
+
+def _bus_of(args: argparse.Namespace) -> tuple[BusSpec, bool]:
+    """The bus the options name, and whether its nodes are started elsewhere."""
+    if args.realtime is not None and not args.realtime > 0:
+        raise ConfigError(f"--realtime must be positive, got {args.realtime}")
+    if not args.wait > 0:
+        raise ConfigError(f"--wait must be positive, got {args.wait}")
+    external = args.nodes == "external"
+    if external and args.bus not in MULTI_PROCESS:
+        raise ConfigError(f"--nodes external needs --bus {' or '.join(MULTI_PROCESS)}")
+    bus = BusSpec(
+        args.bus,
+        args.channel,
+        port=port_of(args.port),
+        bitrate=bitrate(args.bitrate),
+        tx_buffers=args.tx_buffers,
+    )
+    return bus, external
+
+
+def _report(result, scenario, backend: str, db, monitors) -> str:
+    lines = [
+        f"{scenario.name}: {scenario.duration:g} s on {backend} in {result.wall_time:.1f} s "
+        f"({scenario.duration / result.wall_time:.0f}x real time)",
+        summary_text(result.summary.get("plant", {})),
+    ]
+    if "bus" in result.summary:
+        lines.append(bus_text(result.summary["bus"], db))
+    if monitors:
+        lines.append(_alarms_text(monitors, result.summary["monitor"]))
+    return "\n".join(lines)
 
 
 def _monitors(scenario, db, bus: BusSpec) -> list:

@@ -34,7 +34,7 @@ LEDGER = "faults.json"
 
 def run(
     what: Scenario | RunPlan,
-    out: Path | None = None,
+    out: Path | RunFolder | None = None,
     bus: BusSpec | None = None,
     trace: bool = False,
     realtime: float | None = None,
@@ -51,7 +51,7 @@ def run(
     ``loss`` drops that share of the lockstep's datagrams, for testing."""
     plan = what if isinstance(what, RunPlan) else build(what)
     bus = bus or BusSpec()
-    folder = RunFolder(out) if out is not None else None
+    folder = out if isinstance(out, RunFolder) or out is None else RunFolder(out)
     if folder is not None:
         folder.write_json(PLAN, plan.record())
         folder.write_json(LEDGER, plan.ledger())
