@@ -17,6 +17,9 @@ import can
 from cosim import wire
 from cosim.errors import SimulationError
 
+#: One participant's frames of a tick: (sender, frames, their bytes in a TICK).
+Section = tuple[int, int, bytes]
+
 
 class Inline:
     """The frames inside the TICK datagrams. ``wanted``: the standard IDs this participant
@@ -30,15 +33,15 @@ class Inline:
     def send(self, frames: Sequence[can.Message]) -> bytes:
         return wire.frames_payload(frames)
 
-    def ready(self, ticks: Sequence[wire.Datagram]) -> bool:
+    def ready(self, sections: Sequence[Section]) -> bool:
         return True
 
-    def take(self, ticks: Sequence[wire.Datagram], t: float) -> tuple[list, list]:
-        """The frames of the others' TICKs (stamped ``t``, the time they were sent), and
-        the foreign ones (never, here)."""
+    def take(self, sections: Sequence[Section], t: float) -> tuple[list, list]:
+        """The frames of the sections (stamped ``t``, the time they were sent), and the
+        foreign ones (never, here)."""
         frames: list[can.Message] = []
-        for d in ticks:
-            frames += wire.read_frames(d.payload, d.count, t, self.wanted)
+        for _, count, payload in sections:
+            frames += wire.read_frames(payload, count, t, self.wanted)
         return frames, []
 
     def close(self) -> None:
@@ -92,10 +95,10 @@ class OnBus:
             else:
                 self.foreign.append(frame)
 
-    def _expected(self, ticks: Sequence[wire.Datagram]) -> Counter:
+    def _expected(self, sections: Sequence[Section]) -> Counter:
         hears = self.hears
         return Counter(
-            w for d in ticks for w in wire.read_digests(d.payload, d.count) if w[0] in hears
+            w for _, n, payload in sections for w in wire.read_digests(payload, n) if w[0] in hears
         )
 
     def _match(self, expected: Counter) -> tuple[list, list] | None:
@@ -111,17 +114,17 @@ class OnBus:
                 rest.append(entry)
         return None if +want else (taken, rest)
 
-    def ready(self, ticks: Sequence[wire.Datagram]) -> bool:
-        """Whether the frames the TICKs announce (of the IDs this participant hears) are
+    def ready(self, sections: Sequence[Section]) -> bool:
+        """Whether the frames the sections announce (of the IDs this participant hears) are
         all in."""
         self._read()
-        return self._match(self._expected(ticks)) is not None
+        return self._match(self._expected(sections)) is not None
 
-    def take(self, ticks: Sequence[wire.Datagram], t: float) -> tuple[list, list]:
+    def take(self, sections: Sequence[Section], t: float) -> tuple[list, list]:
         """The frames the TICKs announce, checked against their digests, and the foreign
         frames heard meanwhile. A frame of a known ID that was already waiting before the
         last tick and belongs to neither came from outside the run: that stops it."""
-        found = self._match(self._expected(ticks))
+        found = self._match(self._expected(sections))
         assert found is not None, "take() before ready()"
         taken, rest = found
         stray = next((e for e in rest if e[2] < self.taken), None)

@@ -1,11 +1,10 @@
 """Following a multi-process run from another process, on the run's own clock.
 
-A follower joins the run's lockstep channel and never sends: it reads the participants'
-TICKs, so it knows each frame's tick, and so its time, whatever the wall clock does. A tick
-is complete once the scheduler's next TICK is in (the scheduler sends it only after every
-node's). On SocketCAN the frames come from the bus itself (``bus``, unfiltered), matched to
-their TICKs by digest; frames of IDs outside the DBC come with the tick they were heard in.
-The run ends at the scheduler's FIN (or ABORT).
+A follower hears the run's downlink (`cosim.channel`) and never sends: the scheduler's one
+TICK of each tick carries every participant's frames (or, on SocketCAN, their digests, the
+frames coming from the bus itself, unfiltered), so the follower knows each frame's tick and
+time, whatever the wall clock does. Frames of IDs outside the DBC come with the tick they
+were heard in. The run ends at the scheduler's FIN (or ABORT).
 """
 
 from __future__ import annotations
@@ -17,10 +16,10 @@ import can
 
 from cosim import wire
 from cosim.carriers import Inline, OnBus
-from cosim.channel import Channel, Endpoint
+from cosim.channel import Link, Lockstep
 from cosim.frames import canonical
 
-LATE = 5.0  # s a follower waits for the frames a tick's TICKs announce
+LATE = 5.0  # s a follower waits for the frames a TICK announces on a bus of their own
 
 
 class Follower:
@@ -28,62 +27,54 @@ class Follower:
     run's CAN bus where its frames travel on one (SocketCAN), with the DBC's ``known`` (ID,
     extended) pairs."""
 
-    def __init__(self, where: Endpoint, bus: can.BusABC | None = None, known=()):
-        self.channel = Channel(where)
+    def __init__(self, where: Lockstep, bus: can.BusABC | None = None, known=()):
+        self.link = Link(where, where.down, None)
         self.carrier = Inline() if bus is None else OnBus(bus, known, str(bus.channel_info))
         self.run: int | None = None
-        self.ticks: dict[int, dict[int, wire.Datagram]] = {}
-        self.senders: set[int] = set()
+        self.ticks: dict[int, wire.Datagram] = {}
         self.ended = False
-        self.lost = 0  # ticks a participant's TICK never reached us in
+        self.lost = 0  # ticks whose frames never reached the follower
         self.heard: float | None = None  # monotonic time of the run's last datagram
+        self.next: int | None = None
 
     def _take(self, timeout: float) -> None:
-        self.channel.wait(timeout)
-        for data in self.channel.drain():
+        data = self.link.recv(timeout)
+        for item in [data, *self.link.drain()] if data is not None else []:
             try:
-                d = wire.unpack(data)
+                d = wire.unpack(item)
             except wire.BadDatagram:
+                continue
+            if d.sender != wire.SCHEDULER:
                 continue
             if self.run is None and d.kind in (wire.TICK, wire.START, wire.HEARTBEAT):
                 self.run = d.run
-            if d.run != self.run or self.run is None:
+            if d.run != self.run:
                 continue
             self.heard = time.monotonic()
-            if d.kind == wire.TICK:
-                self.ticks.setdefault(d.tick, {}).setdefault(d.sender, d)
+            if d.kind == wire.TICK and (self.next is None or d.tick >= self.next):
+                self.ticks.setdefault(d.tick, d)
             elif d.kind in (wire.FIN, wire.ABORT):
                 self.ended = True
 
-    def _complete(self) -> int | None:
-        """The earliest tick whose frames are all in, if any."""
-        if not self.ticks:
-            return None
-        k = min(self.ticks)
-        later = any(wire.SCHEDULER in got for t, got in self.ticks.items() if t > k)
-        if later or self.ended:
-            return k
-        return None
-
     def poll(self, timeout: float) -> list[tuple[int, list[can.Message], list]]:
         """(tick, the frames sent in it, foreign frames heard meanwhile) of the ticks that
-        are complete within ``timeout`` seconds, in order."""
+        came within ``timeout`` seconds, in order."""
         self._take(timeout)
         out = []
-        while (k := self._complete()) is not None:
-            got = self.ticks.pop(k)
-            nodes = {s for s in got if s != wire.SCHEDULER}
-            self.lost += len(self.senders - nodes)
-            self.senders |= nodes
-            ticks = [got[s] for s in sorted(got)]
+        for k in sorted(self.ticks):
+            d = self.ticks.pop(k)
+            if self.next is not None and k > self.next:
+                self.lost += k - self.next
+            self.next = k + 1
+            sections = wire.read_sections(d.payload, d.count)
             deadline = time.monotonic() + LATE
-            while not self.carrier.ready(ticks):
+            while not self.carrier.ready(sections):
                 if time.monotonic() > deadline:  # the bus lost them: say so, go on
                     self.lost += 1
                     break
                 self._take(0.05)
             else:
-                frames, foreign = self.carrier.take(ticks, ticks[0].time)
+                frames, foreign = self.carrier.take(sections, d.time)
                 out.append((k, canonical(frames), foreign))
         return out
 
@@ -103,5 +94,5 @@ class Follower:
                 return
 
     def close(self) -> None:
-        self.channel.close()
+        self.link.close()
         self.carrier.close()

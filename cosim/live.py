@@ -18,7 +18,7 @@ from collections.abc import Callable
 import can
 
 from cosim.bus import DEFAULT_PORT, BusSpec
-from cosim.channel import Endpoint
+from cosim.channel import Lockstep
 from cosim.cli import from_env
 from cosim.errors import ConfigError
 from cosim.follower import Follower
@@ -71,7 +71,7 @@ class Live:
         self.channel = self.spec.where
         self.timeout = args.timeout
         self.say = say or (lambda text: print(text, file=sys.stderr, flush=True))
-        self.lockstep = Endpoint(port=self.spec.port + 1)
+        self.lockstep = Lockstep(port=self.spec.port + 1)
         known = [(c.frame_id, c.is_extended) for c in db.codecs]
         own = self.spec.open() if args.bus == "socketcan" else None
         self.follower = Follower(self.lockstep, own, known)

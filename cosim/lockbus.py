@@ -20,16 +20,16 @@ from typing import Any
 import can
 from can import BusABC, Message
 
-from cosim.channel import GROUP, Endpoint
+from cosim.channel import GROUP, Lockstep
 from cosim.follower import Follower
 
 
-def endpoint(channel: Any) -> Endpoint:
-    """``GROUP:PORT``, or ``PORT`` on the default group."""
+def endpoint(channel: Any) -> Lockstep:
+    """``GROUP:PORT`` (the run's uplink port; the downlink is the next), or ``PORT``."""
     text = str(channel)
     group, _, port = text.rpartition(":")
     try:
-        return Endpoint(group or GROUP, int(port))
+        return Lockstep(group or GROUP, int(port))
     except ValueError:
         raise can.CanInterfaceNotImplementedError(
             f"rbs_lockstep: channel {text!r} is not GROUP:PORT or PORT"

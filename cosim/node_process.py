@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 import can
 
 from cosim import wire
-from cosim.channel import Channel, Endpoint
+from cosim.channel import Link, Lockstep
 from cosim.errors import SimulationError
 from cosim.node import Hook, Node, NodeContext
-from cosim.peer import Peer
+from cosim.peer import Member
 from cosim.runtime import NodeRuntime
 
 LOST = 5.0  # s of silence from the scheduler after which a node leaves
@@ -64,27 +64,27 @@ class Outbox:
 def serve(
     name: str,
     index: int,
-    where: Endpoint,
+    where: Lockstep,
     prepare: Callable[[dict], Part],
     run: int = 0,
     wait: float = 120.0,
 ) -> None:
     """Runs node ``name`` (participant ``index``) of the run on ``where``, until it ends."""
-    channel = Channel(where)
+    link = Link(where, where.down, where.up)
     try:
-        run_id, record = _join(channel, name, index, run, wait)
+        run_id, record = _join(link, name, index, run, wait)
         part = prepare(record)
-        _lockstep(channel, run_id, index, part)
+        _lockstep(link, run_id, index, part)
     finally:
-        channel.close()
+        link.close()
 
 
-def _join(channel: Channel, name: str, index: int, run: int, wait: float) -> tuple[int, dict]:
+def _join(link: Link, name: str, index: int, run: int, wait: float) -> tuple[int, dict]:
     """HELLO until the run's PLAN is all in; its run and record. A node started for a run
     (by its scheduler) waits quietly; one started by hand says what it waits for."""
     if not run:
         print(
-            f"node {name}: waiting up to {wait:g} s for a scheduler on {channel.where}",
+            f"node {name}: waiting up to {wait:g} s for a scheduler on {link.where}",
             file=sys.stderr,
             flush=True,
         )
@@ -92,13 +92,13 @@ def _join(channel: Channel, name: str, index: int, run: int, wait: float) -> tup
     plans: dict[int, dict[int, bytes]] = {}
     hello = wire.pack(wire.HELLO, index, run, payload=name.encode())
     while time.monotonic() < deadline:
-        channel.send(hello)
+        link.send(hello)
         end = time.monotonic() + HELLO_EVERY
         while (left := end - time.monotonic()) > 0:
-            channel.wait(left)
-            for data in channel.drain():
+            data = link.recv(left)
+            for item in [data, *link.drain()] if data is not None else []:
                 try:
-                    d = wire.unpack(data)
+                    d = wire.unpack(item)
                 except wire.BadDatagram:
                     continue
                 if d.kind != wire.PLAN or (run and d.run != run):
@@ -109,10 +109,10 @@ def _join(channel: Channel, name: str, index: int, run: int, wait: float) -> tup
                     record = wire.joined(got[i] for i in range(d.count))
                     if record.get("names", [])[index : index + 1] == [name]:
                         return d.run, record
-    raise SimulationError(f"node {name}: no scheduler on {channel.where} in {wait:g} s")
+    raise SimulationError(f"node {name}: no scheduler on {link.where} in {wait:g} s")
 
 
-def _lockstep(channel: Channel, run: int, index: int, part: Part) -> None:
+def _lockstep(link: Link, run: int, index: int, part: Part) -> None:
     outbox = Outbox()
     runtime = NodeRuntime(part.node, part.ctx.db, outbox, part.ctx.dt, hooks=part.hooks)
     state = {"start": False, "fin": False}
@@ -127,18 +127,15 @@ def _lockstep(channel: Channel, run: int, index: int, part: Part) -> None:
         state["fin"] |= d.kind == wire.FIN
 
     def watch() -> None:
-        if time.monotonic() - peer.heard.get(wire.SCHEDULER, joined) > LOST:
+        if time.monotonic() - end.heard.get(wire.SCHEDULER, joined) > LOST:
             raise SimulationError(f"node {part.names[index]}: the scheduler went quiet")
 
-    others = [i for i in range(len(part.names)) if i != index] + [wire.SCHEDULER]
-    peer = Peer(
-        channel, run, index, others, part.carrier, part.ctx.dt, handle, _namer(part.names), watch
-    )
+    end = Member(link, run, index, part.carrier, part.ctx.dt, handle, watch)
     runtime.start(part.ctx)
-    _until(peer, lambda: state["start"] or bool(peer.ticks), wire.READY, watch)
+    _until(end, lambda: state["start"] or bool(end.down), wire.READY, watch)
     for k in range(part.n_ticks + 1):
         if k:
-            frames, _ = peer.collect(k - 1)
+            frames = end.collect(k - 1)
             runtime.inputs.tick = k
             if frames:
                 runtime.deliver(k, frames)
@@ -146,31 +143,24 @@ def _lockstep(channel: Channel, run: int, index: int, part: Part) -> None:
             break
         outbox.frames = []
         runtime.transmit(k)
-        peer.send_tick(k, outbox.frames)
-    summary = {**runtime.finish(), **_counts(peer)}
+        end.send_tick(k, outbox.frames)
+    summary = {**runtime.finish(), **_counts(end)}
     bye = wire.encode_json({"summary": summary, "files": part.files})
-    _until(peer, lambda: state["fin"], wire.BYE, watch, bye)
+    _until(end, lambda: state["fin"], wire.BYE, watch, bye)
 
 
-def _until(peer: Peer, done: Callable[[], bool], kind: int, watch, payload=b"") -> None:
+def _until(end: Member, done: Callable[[], bool], kind: int, watch, payload=b"") -> None:
     """Says ``kind`` every `HELLO_EVERY` seconds until ``done()``."""
     while not done():
-        peer.send(kind, payload=payload)
-        end = time.monotonic() + HELLO_EVERY
-        while not done() and (left := end - time.monotonic()) > 0:
-            peer.pump(left)
+        end.send(kind, payload=payload)
+        stop = time.monotonic() + HELLO_EVERY
+        while not done() and (left := stop - time.monotonic()) > 0:
+            end.pump(left)
         watch()
 
 
-def _counts(peer: Peer) -> dict:
-    return {"dropped_datagrams": dict(peer.counts)} if peer.counts else {}
-
-
-def _namer(names: list[str]) -> Callable[[int], str]:
-    def name(i: int) -> str:
-        return "the scheduler" if i == wire.SCHEDULER else f"node '{names[i]}'"
-
-    return name
+def _counts(end: Member) -> dict:
+    return {"dropped_datagrams": dict(end.counts)} if end.counts else {}
 
 
 def die_with_parent(parent: int) -> None:

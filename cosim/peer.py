@@ -1,21 +1,21 @@
-"""One participant of a multi-process lockstep run: its TICKs out, the others' in.
+"""The two ends of a multi-process lockstep: a node (`Member`) and the scheduler (`Hub`).
 
-Tick k of a participant is its receive phase (the frames every other participant sent in
-tick k-1) and its transmit phase, ended by its TICK(k) datagram with the frames it sent. So
-a participant runs tick k once it holds TICK(k-1) of every other one: nobody runs ahead by
-more than a tick, the scheduler (a participant too) paces them all by holding its own TICK,
-and a value crosses one hop per tick as in one process.
+Tick k of a node is its receive phase (the frames every other participant sent in tick
+k-1) and its transmit phase, ended by its TICK(k) up to the scheduler with the frames it
+sent. The scheduler, once it holds every node's TICK(k) (and has done its own tick k),
+sends one TICK(k) down that carries them all; a node runs tick k+1 once it has it. So the
+scheduler paces them all by holding its TICK, nobody runs more than a tick ahead, and a
+value crosses one hop per tick as in one process.
 
-A TICK that is late for ``RETRY`` seconds is asked for again (NACK) and its sender sends it
-once more (each keeps its last few): a lost datagram costs a retry, never a frame. A
-participant that stays silent for ``SILENCE`` seconds is named. Datagrams that are not of
-this format are counted and dropped; those of another run go to ``foreign`` (the scheduler
-stops on them: two runs on one channel).
+A TICK that is late for `RETRY` seconds (then twice as long, up to `RETRY_MAX`) is asked
+for again (NACK) and its sender sends it once more (each keeps its last few): a lost
+datagram costs a retry, never a frame. A participant that stays silent for ``SILENCE``
+seconds is named. Datagrams that are not of this format are counted and dropped; those of
+another run go to ``handle`` (the scheduler stops when another run's frames reach it).
 """
 
 from __future__ import annotations
 
-import select
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -23,117 +23,201 @@ from collections.abc import Callable, Sequence
 import can
 
 from cosim import wire
-from cosim.channel import Channel
+from cosim.channel import Link
 from cosim.errors import SimulationError
 from cosim.frames import canonical
 
-RETRY = 0.05  # s before a late TICK is asked for again
+RETRY, RETRY_MAX = 0.005, 0.1  # s before a late TICK is asked for again, doubling
 SILENCE = 10.0  # s without the TICK awaited before its sender is named
 KEPT = 4  # own TICKs kept for a NACK
 
 
-class Peer:
-    """``me`` on ``channel`` in run ``run``, with ``others`` (indices) to hear from. Datagrams
-    of kinds other than TICK and NACK go to ``handle``; ``watch`` is called while waiting
-    (liveness checks), ``name`` names a participant in messages."""
+class _End:
+    """What both ends share: the link, the run, the own TICKs kept, what goes elsewhere."""
 
-    def __init__(
-        self,
-        channel: Channel,
-        run: int,
-        me: int,
-        others: Sequence[int],
-        carrier,
-        dt: float,
-        handle: Callable[[wire.Datagram], None],
-        name: Callable[[int], str],
-        watch: Callable[[], None] = lambda: None,
-    ):
-        self.channel, self.run, self.me = channel, run, me
-        self.others = list(others)
-        self.carrier, self.dt = carrier, dt
-        self.handle, self.name, self.watch = handle, name, watch
-        self.ticks: dict[tuple[int, int], wire.Datagram] = {}
+    def __init__(self, link: Link, run: int, me: int, dt: float, handle, watch):
+        self.link, self.run, self.me, self.dt = link, run, me, dt
+        self.handle: Callable[[wire.Datagram], None] = handle
+        self.watch: Callable[[], None] = watch
         self.sent: dict[int, bytes] = {}
         self.counts: Counter[str] = Counter()
-        self.foreign_runs: set[int] = set()
         self.heard: dict[int, float] = {}  # when each participant was last heard
-        self.arrived: dict[tuple[int, int], float] = {}  # when each TICK came
-        self.last: int | None = None  # whose TICK completed the last tick collected
-        self.done = -1  # the last tick collected
-        self._waits = [channel.fileno()]
-        if hasattr(carrier, "fileno"):
-            self._waits.append(carrier.fileno())
 
-    # -- out ------------------------------------------------------------------------------
+    def send(self, kind: int, tick: int = 0, count: int = 0, payload=b"", flags: int = 0):
+        self.link.send(wire.pack(kind, self.me, self.run, tick, count, payload, flags))
+
+    def _keep(self, tick: int, data: bytes) -> None:
+        self.sent[tick] = data
+        self.sent.pop(tick - KEPT, None)
+        self.link.send(data)
+
+    def _read(self, data: bytes) -> wire.Datagram | None:
+        """A datagram of this run from another participant, else None (counted, or handed
+        on when it is another run's)."""
+        try:
+            d = wire.unpack(data)
+        except wire.BadDatagram:
+            self.counts["bad_datagrams"] += 1
+            return None
+        if d.run != self.run:
+            self.handle(d)  # a node's HELLO before it knows the run, or another run's
+            return None
+        if d.sender == self.me:
+            return None
+        self.heard[d.sender] = time.monotonic()
+        return d
+
+    def _on(self, d: wire.Datagram) -> None:
+        raise NotImplementedError
+
+    def pump(self, timeout: float) -> None:
+        """Takes in what comes within ``timeout`` seconds (between the ticks)."""
+        data = self.link.recv(timeout)
+        for item in [data, *self.link.drain()] if data is not None else []:
+            d = self._read(item)
+            if d is not None:
+                self._on(d)
+
+    def _wait(self, got: Callable[[], bool], on: Callable[[wire.Datagram], None], nack) -> None:
+        """Takes in datagrams until ``got()``, asking (``nack()``) while it is late."""
+        start = last = time.monotonic()
+        retry, asked = RETRY, start
+        while not got():
+            data = self.link.recv(min(retry, RETRY_MAX))
+            for item in [data, *self.link.drain()] if data is not None else []:
+                d = self._read(item)
+                if d is not None:
+                    on(d)
+            if got():
+                return
+            now = time.monotonic()
+            if now - start > SILENCE:
+                nack(stuck=True)
+            if now - asked >= retry:
+                nack(stuck=False)
+                asked, retry = now, min(2 * retry, RETRY_MAX)
+            if now - last >= 0.05:
+                self.watch()
+                last = now
+
+
+class Member(_End):
+    """A node's end: its TICKs up, the scheduler's down. ``carrier`` carries the frames
+    (`cosim.carriers`)."""
+
+    def __init__(self, link, run, me, carrier, dt, handle, watch=lambda: None):
+        super().__init__(link, run, me, dt, handle, watch)
+        self.carrier = carrier
+        self.down: dict[int, wire.Datagram] = {}
+        self.done = -1
 
     def send_tick(self, tick: int, frames: Sequence[can.Message]) -> None:
         payload = self.carrier.send(frames)
-        t = tick * self.dt
-        data = wire.pack(wire.TICK, self.me, self.run, tick, len(frames), payload, time=t)
-        self.sent[tick] = data
-        self.sent.pop(tick - KEPT, None)
-        self.channel.send(data)
+        data = wire.pack(
+            wire.TICK, self.me, self.run, tick, len(frames), payload, time=tick * self.dt
+        )
+        self._keep(tick, data)
 
-    def send(self, kind: int, tick: int = 0, count: int = 0, payload=b"", flags: int = 0):
-        self.channel.send(wire.pack(kind, self.me, self.run, tick, count, payload, flags))
+    def _on(self, d: wire.Datagram) -> None:
+        if d.kind == wire.TICK:
+            if d.tick > self.done:
+                self.down.setdefault(d.tick, d)
+        elif d.kind == wire.NACK:
+            if d.flags == self.me and d.tick in self.sent:
+                self.link.send(self.sent[d.tick])
+        else:
+            self.handle(d)
 
-    # -- in -------------------------------------------------------------------------------
+    def collect(self, tick: int) -> list[can.Message]:
+        """The frames the others sent in ``tick``, in canonical order."""
+        d = self.down.pop(tick, None)
+        if d is None:  # the common case: the scheduler's TICK comes next
+            data = self.link.recv(RETRY)
+            if data is not None:
+                got = self._read(data)
+                if got is not None:
+                    self._on(got)
+            d = self.down.pop(tick, None)
+        if d is None:
+            self._wait(lambda: tick in self.down, self._on, self._nack(tick))
+            d = self.down.pop(tick)
+        self.done = tick
+        me = self.me
+        sections = [s for s in wire.read_sections(d.payload, d.count) if s[0] != me]
+        if not self.carrier.ready(sections):
+            self._wait(lambda: self.carrier.ready(sections), self._on, self._nack(tick))
+        frames, _ = self.carrier.take(sections, tick * self.dt)
+        return canonical(frames)
 
-    def pump(self, timeout: float) -> None:
-        """Takes in what comes within ``timeout`` seconds (everything waiting, at least)."""
-        if timeout > 0:
-            select.select(self._waits, [], [], timeout)
-        for data in self.channel.drain():
-            try:
-                d = wire.unpack(data)
-            except wire.BadDatagram:
-                self.counts["bad_datagrams"] += 1
-                continue
-            if d.run != self.run:
-                if d.run:
-                    self.foreign_runs.add(d.run)
-                self.handle(d)  # HELLOs of nodes not yet in a run have run 0
-                continue
-            if d.sender == self.me:
-                continue  # our own, looped back
-            self.heard[d.sender] = time.monotonic()
-            if d.kind == wire.TICK:
-                if d.tick > self.done and (d.tick, d.sender) not in self.ticks:
-                    self.ticks[(d.tick, d.sender)] = d
-                    self.arrived[(d.tick, d.sender)] = self.heard[d.sender]
-            elif d.kind == wire.NACK:
-                if d.flags == self.me and d.tick in self.sent:
-                    self.channel.send(self.sent[d.tick])
-            else:
-                self.handle(d)
+    def _nack(self, tick: int):
+        def nack(stuck: bool) -> None:
+            if stuck:
+                raise SimulationError(
+                    f"no answer from the scheduler for tick {tick} in {SILENCE:g} s"
+                )
+            if tick not in self.down:
+                self.send(wire.NACK, tick)
 
-    def collect(self, tick: int) -> tuple[list[can.Message], list[can.Message]]:
-        """The frames the others sent in ``tick`` in canonical order, and the foreign frames
-        heard meanwhile (a bus of its own only), once every other participant's TICK is in."""
-        start = last = time.monotonic()
-        asked: dict[int, float] = {}
-        while True:
-            got = [self.ticks.get((tick, q)) for q in self.others]
-            if all(got) and self.carrier.ready(got):
-                break
-            now = time.monotonic()
-            missing = [q for q, d in zip(self.others, got, strict=True) if d is None]
-            if now - start > SILENCE:
+        return nack
+
+
+class Hub(_End):
+    """The scheduler's end: every node's TICK up, its one TICK down. ``nodes``: their
+    indices; ``name`` names one in messages."""
+
+    def __init__(self, link, run, me, nodes, carrier, dt, handle, name, watch=lambda: None):
+        super().__init__(link, run, me, dt, handle, watch)
+        self.nodes, self.carrier, self.name = list(nodes), carrier, name
+        self.up: dict[tuple[int, int], wire.Datagram] = {}
+        self.arrived: dict[int, float] = {}
+        self.last: int | None = None  # whose TICK came last in the last tick collected
+        self.done = -1
+
+    def _on(self, d: wire.Datagram) -> None:
+        if d.kind == wire.TICK:
+            if d.tick > self.done and (d.tick, d.sender) not in self.up:
+                self.up[(d.tick, d.sender)] = d
+                self.arrived[d.sender] = time.monotonic()
+        elif d.kind == wire.NACK:
+            if d.tick in self.sent:
+                self.link.send(self.sent[d.tick])
+        else:
+            self.handle(d)
+
+    def collect(self, tick: int) -> tuple[list, list[can.Message], list[can.Message]]:
+        """The nodes' sections of ``tick`` (for the TICK down), their frames in canonical
+        order and the foreign frames heard meanwhile (a bus of its own only)."""
+
+        def sections() -> list:
+            return [(d.sender, d.count, d.payload) for q in self.nodes if (d := self.up[(tick, q)])]
+
+        def got() -> bool:
+            if not all((tick, q) in self.up for q in self.nodes):
+                return False
+            return self.carrier.ready(sections())
+
+        def nack(stuck: bool) -> None:
+            missing = [q for q in self.nodes if (tick, q) not in self.up]
+            if stuck:
                 names = ", ".join(self.name(q) for q in missing) or "the bus"
                 raise SimulationError(f"no answer from {names} for tick {tick} in {SILENCE:g} s")
             for q in missing:
-                if now - asked.get(q, start) >= RETRY:
-                    self.send(wire.NACK, tick, flags=q)
-                    asked[q] = now
-            if now - last >= RETRY:
-                self.watch()
-                last = now
-            self.pump(RETRY)
-        self.last = max(self.others, key=lambda q: self.arrived[(tick, q)])
-        for q in self.others:
-            del self.ticks[(tick, q)]
-            del self.arrived[(tick, q)]
+                self.send(wire.NACK, tick, flags=q)
+
+        self._wait(got, self._on, nack)
+        found = sections()
+        self.last = max(self.nodes, key=lambda q: self.arrived.get(q, 0.0))
+        for q in self.nodes:
+            del self.up[(tick, q)]
         self.done = tick
-        frames, foreign = self.carrier.take(got, tick * self.dt)
-        return canonical(frames), foreign
+        frames, foreign = self.carrier.take(found, tick * self.dt)
+        return found, canonical(frames), foreign
+
+    def send_tick(self, tick: int, sections: Sequence, frames: Sequence[can.Message]) -> None:
+        """The TICK down: the nodes' sections, then the scheduler's own ``frames``."""
+        own = (self.me, len(frames), self.carrier.send(frames))
+        payload = wire.sections_payload([*sections, own])
+        data = wire.pack(
+            wire.TICK, self.me, self.run, tick, len(sections) + 1, payload, time=tick * self.dt
+        )
+        self._keep(tick, data)

@@ -23,7 +23,7 @@ import numpy as np
 
 from cosim.bus import DEFAULT_PORT, MULTI_PROCESS, BusSpec
 from cosim.carriers import Inline, OnBus
-from cosim.channel import Endpoint
+from cosim.channel import Lockstep
 from cosim.codec import Database
 from cosim.errors import ConfigError
 from cosim.frames import rx_filters
@@ -74,7 +74,7 @@ class RunOptions:
     hooks: dict[str, list[Hook]] = field(default_factory=dict)
     markers: list[tuple[float, str]] = field(default_factory=list)  # trace comments (t, text)
     plan: dict[str, Any] = field(default_factory=dict)
-    lockstep: Endpoint = field(default_factory=Endpoint)
+    lockstep: Lockstep = field(default_factory=Lockstep)
     spawn: Callable[[str, int, int], list[str]] | None = None
     startup: float = STARTUP
 
@@ -158,7 +158,7 @@ def _run_processes(
     """One process per node, the logger and the observers here."""
     if ctx.folder is None:
         raise ConfigError(f"a run on {bus.interface} needs a run folder")
-    carrier, mirror = _carrier(db, bus)
+    carrier, mirror = _carrier(db, bus, o.lockstep.loopback)
     names = [n.name for n in nodes]
     scheduler = Scheduler(
         names, o.plan, o.lockstep, carrier, ctx.dt, o.spawn, o.startup, mirror=mirror
@@ -187,10 +187,10 @@ def _run_processes(
             mirror.close()
 
 
-def _carrier(db: Database, bus: BusSpec):
+def _carrier(db: Database, bus: BusSpec, loopback: bool):
     """How the frames travel between the processes, and the copy for python-can's tools."""
     if bus.interface == "udp_multicast":
-        return Inline(), Mirror(bus.where, bus.port or DEFAULT_PORT)
+        return Inline(), Mirror(bus.where, bus.port or DEFAULT_PORT, loopback)
     known = [(c.frame_id, c.is_extended) for c in db.codecs]
     return OnBus(bus.open(), known, bus.where), None
 

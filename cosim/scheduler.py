@@ -20,10 +20,10 @@ from collections.abc import Callable, Sequence
 import can
 
 from cosim import wire
-from cosim.channel import Channel, Endpoint
+from cosim.channel import Link, Lockstep
 from cosim.errors import SimulationError
 from cosim.lockstep import Pacer
-from cosim.peer import Peer
+from cosim.peer import Hub
 from cosim.runtime import NodeRuntime
 
 STARTUP = 120.0  # s for every node to come up
@@ -41,7 +41,7 @@ class Scheduler:
         self,
         names: Sequence[str],
         record: dict,
-        where: Endpoint,
+        where: Lockstep,
         carrier,
         dt: float,
         spawn: Callable[[str, int, int], list[str]] | None = None,
@@ -53,14 +53,14 @@ class Scheduler:
         self.spawn, self.startup, self.mirror, self.report = spawn, startup, mirror, report
         self.run = random.SystemRandom().getrandbits(63) | 1
         self.pieces = wire.pieces({**record, "names": self.names})
-        self.channel = Channel(where)
+        self.link = Link(where, where.up, where.down)
         self.procs: list[subprocess.Popen] = []
         self.ready: set[int] = set()
         self.reports: dict[int, dict] = {}
         self.finished = False
         self._sent = 0.0
-        self.peer = Peer(
-            self.channel,
+        self.peer = Hub(
+            self.link,
             self.run,
             wire.SCHEDULER,
             range(len(self.names)),
@@ -140,26 +140,25 @@ class Scheduler:
         """Ticks 0 .. n_ticks-1 and the last receive phase, with the local runtimes."""
         pacer = Pacer(self.dt, realtime)
         pace = _PaceWatch(realtime, self.dt, self.names, self.report)
-        for k in range(n_ticks + 1):
+        for rt in local:
+            rt.inputs.tick = 0
+        for k in range(n_ticks):
             self._tick = k
-            pacer.wait(k)
-            if k:
-                frames, foreign = self.peer.collect(k - 1)
-                if self.mirror is not None:
-                    self.mirror.send(frames)
-                arrived = [*frames, *foreign]
-                for rt in local:
-                    rt.inputs.tick = k
-                    if arrived:
-                        rt.deliver(k, arrived)
-                pace.tick(k, self.peer.last)
-            if k == n_ticks:
-                break
-            sent = []
+            sections, frames, foreign = self.peer.collect(k)
+            own = []
             for rt in local:
-                sent += _sent_by(rt, k)
-            self.peer.send_tick(k, sent)
+                own += _sent_by(rt, k)
+            pacer.wait(k + 1)  # tick k + 1 of every node begins with this TICK
+            self.peer.send_tick(k, sections, own)
             self._sent = time.monotonic()
+            if self.mirror is not None:
+                self.mirror.send(frames)
+            arrived = [*frames, *foreign]
+            for rt in local:
+                rt.inputs.tick = k + 1
+                if arrived:
+                    rt.deliver(k + 1, arrived)
+            pace.tick(k + 1, self.peer.last)
             if progress is not None and k % 1000 == 0:
                 progress(k)
         self.finished = True
@@ -192,7 +191,7 @@ class Scheduler:
                 proc.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 proc.kill()
-        self.channel.close()
+        self.link.close()
 
 
 def _sent_by(rt: NodeRuntime, tick: int) -> list[can.Message]:

@@ -17,12 +17,16 @@ and ``count`` mean what the kind says; ``length`` is the payload's.
   the piece; a node that has them all builds its part of the run.
 - READY (a node): built and on the bus.
 - START (the scheduler): tick 0 may begin.
-- TICK (anyone): ``sender`` has done tick ``tick``; ``count`` frames follow, each as
-  ``id u32 (bit 31 extended, bit 30 remote, bit 29 error) | dlc u8 | n u8 | data[n]``. On a
-  bus that carries the frames itself (SocketCAN), the data are left out and a CRC-32 of each
-  frame's data stands in their place (n = 0xFF, 4 bytes): what receivers check their frames
-  against.
-- NACK (anyone): "send your TICK ``tick`` again", to the participant in ``flags``.
+- TICK, up (a node): ``sender`` has done tick ``tick``; ``count`` frames follow, 14 bytes
+  each: ``id u32 (bit 31 extended, bit 30 remote, bit 29 error) | dlc u8 | n u8 | data[8]``
+  (the first n bytes of data are the frame's: classical CAN). On a bus that carries the
+  frames itself (SocketCAN), a CRC-32 of the frame's data stands in the place of the data
+  (n = 0xFF): what receivers check their frames against.
+- TICK, down (the scheduler): every participant has done tick ``tick``; ``count`` sections
+  follow, one a participant, each ``sender u8 | frames u16 | bytes u32`` and its frames as
+  above. A node takes in every section but its own.
+- NACK: up (a node), "send the TICK ``tick`` again"; down (the scheduler), "node ``flags``,
+  send your TICK ``tick`` again".
 - HEARTBEAT (the scheduler): alive, when it has sent nothing else for a while.
 - ABORT (the scheduler): the run ends now; payload: why.
 - BYE (a node, after the last tick): its summary and the files it wrote, JSON.
@@ -47,8 +51,8 @@ HELLO, PLAN, READY, START, TICK, NACK, HEARTBEAT, ABORT, BYE, FIN = range(1, 11)
 KINDS = {HELLO, PLAN, READY, START, TICK, NACK, HEARTBEAT, ABORT, BYE, FIN}
 SCHEDULER = 255
 PIECE = 32_000  # payload bytes of one PLAN piece
-_FRAME = struct.Struct("<IBB")
-_CRC = struct.Struct("<I")
+_RECORD = struct.Struct("<IBB8s")
+_DIGEST = struct.Struct("<IBBI4x")
 EXTENDED, REMOTE, ERROR = 1 << 31, 1 << 30, 1 << 29
 _ID_MASK = 0x1FFFFFFF
 DIGEST = 0xFF  # the n of a frame whose data travel elsewhere
@@ -114,49 +118,70 @@ def frames_payload(frames: Sequence[can.Message], carried: bool = True) -> bytes
     parts = []
     for f in frames:
         data = bytes(f.data)
+        if len(data) > 8:
+            raise BadDatagram(
+                f"frame 0x{f.arbitration_id:X} has {len(data)} data bytes: a multi-process run "
+                "carries classical CAN frames (8 at most)"
+            )
         if carried:
-            parts.append(_FRAME.pack(_flags(f), f.dlc, len(data)) + data)
+            parts.append(_RECORD.pack(_flags(f), f.dlc, len(data), data))
         else:
-            parts.append(_FRAME.pack(_flags(f), f.dlc, DIGEST) + _CRC.pack(zlib.crc32(data)))
+            parts.append(_DIGEST.pack(_flags(f), f.dlc, DIGEST, zlib.crc32(data)))
     return b"".join(parts)
 
 
 def read_frames(payload: bytes, count: int, t: float, wanted=None) -> list[can.Message]:
     """The frames of a TICK payload as messages stamped ``t`` (only those whose standard ID
     is in ``wanted``, and every extended one, if given)."""
-    out, pos = [], 0
-    for _ in range(count):
-        word, dlc, n = _FRAME.unpack_from(payload, pos)
-        pos += _FRAME.size
+    if len(payload) != count * _RECORD.size:
+        raise BadDatagram("a TICK's frames do not fill its payload")
+    out = []
+    for word, dlc, n, data in _RECORD.iter_unpack(payload):
+        ident = word & _ID_MASK
+        if wanted is not None and not word & EXTENDED and ident not in wanted:
+            continue
         if n == DIGEST:
             raise BadDatagram("a TICK of a bus that carries its own frames")
-        data = payload[pos : pos + n]
-        pos += n
-        ident = word & _ID_MASK
-        extended = bool(word & EXTENDED)
-        if wanted is not None and not extended and ident not in wanted:
-            continue
-        frame = make_frame(t, ident, extended, data)
+        frame = make_frame(t, ident, bool(word & EXTENDED), data[:n])
         if word & (REMOTE | ERROR):
             frame.is_remote_frame = bool(word & REMOTE)
             frame.is_error_frame = bool(word & ERROR)
             frame.dlc = dlc
         out.append(frame)
+    return out
+
+
+_SECTION = struct.Struct("<BHI")
+
+
+def sections_payload(sections: Sequence[tuple[int, int, bytes]]) -> bytes:
+    """The sections of a downlink TICK: (sender, frames, their bytes) of each participant."""
+    return b"".join(_SECTION.pack(s, n, len(p)) + p for s, n, p in sections)
+
+
+def read_sections(payload: bytes, count: int) -> list[tuple[int, int, bytes]]:
+    out, pos = [], 0
+    for _ in range(count):
+        if pos + _SECTION.size > len(payload):
+            raise BadDatagram("a TICK's sections do not fit its payload")
+        sender, n, size = _SECTION.unpack_from(payload, pos)
+        pos += _SECTION.size
+        out.append((sender, n, payload[pos : pos + size]))
+        pos += size
     if pos != len(payload):
-        raise BadDatagram("a TICK's frames do not fill its payload")
+        raise BadDatagram("a TICK's sections do not fill its payload")
     return out
 
 
 def read_digests(payload: bytes, count: int) -> list[tuple[int, int]]:
     """(ID word, CRC-32 of the data) of each frame of a TICK whose frames travel elsewhere."""
-    out, pos = [], 0
-    for _ in range(count):
-        word, _, n = _FRAME.unpack_from(payload, pos)
+    if len(payload) != count * _DIGEST.size:
+        raise BadDatagram("a TICK's digests do not fill its payload")
+    out = []
+    for word, _, n, crc in _DIGEST.iter_unpack(payload):
         if n != DIGEST:
             raise BadDatagram("a TICK with frames where digests were expected")
-        (crc,) = _CRC.unpack_from(payload, pos + _FRAME.size)
         out.append((word & (_ID_MASK | EXTENDED), crc))
-        pos += _FRAME.size + _CRC.size
     return out
 
 

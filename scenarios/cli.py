@@ -10,7 +10,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from cosim.bus import DEFAULT_PORT, MULTI_PROCESS, BusSpec
-from cosim.channel import Endpoint
+from cosim.channel import Lockstep
 from cosim.cli import from_env
 from cosim.dump import Dump
 from cosim.errors import ConfigError
@@ -136,6 +136,7 @@ def add_node_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--run", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--parent", type=int, help=argparse.SUPPRESS)
     p.add_argument("--loss", type=float, default=0.0, help=argparse.SUPPRESS)
+    p.add_argument("--loopback", action="store_true", help=argparse.SUPPRESS)
     p.set_defaults(func=_node)
 
 
@@ -147,7 +148,7 @@ def _node(args: argparse.Namespace) -> int:
         raise ConfigError(f"--index must be 0..254, got {index}")
     if not args.wait > 0:
         raise ConfigError(f"--wait must be positive, got {args.wait}")
-    where = Endpoint(port=port_of(args.port) + 1, loss=args.loss)
+    where = Lockstep(port=port_of(args.port) + 1, loopback=args.loopback, loss=args.loss)
     serve_node(args.name, index, where, run=args.run, wait=args.wait)
     return 0
 

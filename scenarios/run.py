@@ -17,7 +17,7 @@ from pathlib import Path
 
 from cosim.bus import MULTI_PROCESS, BusSpec
 from cosim.carriers import Inline, OnBus
-from cosim.channel import Endpoint
+from cosim.channel import Lockstep
 from cosim.errors import ConfigError
 from cosim.frames import rx_filters
 from cosim.node import Node, NodeContext
@@ -87,7 +87,7 @@ def _multi_process(
     if external and not bus.port:
         raise ConfigError("nodes started elsewhere need the run's port")
     port = bus.port or free_port()
-    options.lockstep = Endpoint(port=port + 1, loss=loss)
+    options.lockstep = Lockstep(port=port + 1, loopback=not external, loss=loss)
     options.startup = startup
     options.plan = {
         **plan.record(),
@@ -118,6 +118,7 @@ def _spawn(port: int, loss: float) -> Callable[[str, int, int], list[str]]:
             str(run),
             "--parent",
             str(parent),
+            "--loopback",
             *(["--loss", repr(loss)] if loss else []),
         ]
 
@@ -145,22 +146,27 @@ def prepare(name: str, index: int) -> Callable[[dict], Part]:
     return part
 
 
-def serve_node(name: str, index: int, where: Endpoint, run: int = 0, wait: float = 120.0) -> None:
+def serve_node(name: str, index: int, where: Lockstep, run: int = 0, wait: float = 120.0) -> None:
     """The body of a node process: one node of the run on ``where``, until it ends."""
     serve(name, index, where, prepare(name, index), run=run, wait=wait)
 
 
 def free_port() -> int:
-    """A data port for a run of its own (its lockstep channel is on the port above)."""
+    """A data port for a run of its own (its lockstep channel is on the two above)."""
     import socket
 
     while True:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as a:
             a.bind(("", 0))
             port = a.getsockname()[1]
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as b:
-            try:
-                b.bind(("", port + 1))
-            except OSError:
-                continue
-        return port
+        if port > 65533:
+            continue
+        free = True
+        for above in (port + 1, port + 2):
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as b:
+                try:
+                    b.bind(("", above))
+                except OSError:
+                    free = False
+        if free:
+            return port

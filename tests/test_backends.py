@@ -162,7 +162,8 @@ def test_a_scheduler_of_external_nodes_names_those_that_never_come(tmp_path):
     assert out.returncode == 2
     assert out.stderr.splitlines()[-1] == (
         "rbs run: error: node(s) ptc, bcu, engine_ecu, motor1_cu, motor2_cu, brake_cu, plant "
-        f"did not come up in 10 s (started? on the lockstep channel 239.74.163.3:{int(port) + 1}?)"
+        f"did not come up in 10 s (started? on the lockstep channel 239.74.163.3:{int(port) + 1}-"
+        f"{int(port) + 2}?)"
     )
     assert json.loads((tmp_path / "run" / "manifest.json").read_text())["complete"] is False
 

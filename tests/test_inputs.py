@@ -86,7 +86,7 @@ BAD_RUNS = [
     (["--duration", "1e300"], "--duration: must be a positive number of seconds"),
     (["--duration", "inf"], "--duration: must be a positive number of seconds"),
     (["--duration", "nan"], "--duration: must be a positive number of seconds"),
-    (["--port", "70000"], "--port must be 1024..65534"),
+    (["--port", "70000"], "--port must be 1024..65533"),
     (["--seed", "-1"], "--seed: must be an integer from 0"),
     (["--realtime", "0"], "--realtime must be positive"),
 ]
