@@ -7,11 +7,12 @@ run's."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import can
 
 from cosim.codec import Database
+from cosim.frames import canonical
 from cosim.node import Node, NodeContext
 from cosim.node_process import Outbox
 from cosim.runfolder import RunFolder
@@ -53,3 +54,24 @@ class Feed:
 
     def finish(self) -> dict:
         return {rt.node.name: rt.finish() for rt in self.runtimes}
+
+
+def replay(frames: Iterable[can.Message], feed: Feed, dt: float) -> dict[str, int]:
+    """Feeds recorded frames tick by tick (by their stamps, `tick_of`), in the canonical
+    order a run takes them in; returns what was fed: frames and ticks."""
+    batch: list[can.Message] = []
+    current, fed, ticks = None, 0, 0
+    for frame in frames:
+        k = tick_of(frame.timestamp, dt)
+        if current is not None and k < current:
+            k = current  # a trace a little out of order: taken with the tick in hand
+        if current is not None and k != current:
+            feed.sent(current, canonical(batch))
+            batch, ticks = [], ticks + 1
+        current = k
+        batch.append(frame)
+        fed += 1
+    if batch:
+        feed.sent(current, canonical(batch))
+        ticks += 1
+    return {"frames": fed, "ticks": ticks}

@@ -37,6 +37,7 @@ class Recorder(Node):
         self.monitored = db.monitored_signals()
         self.n_ticks = n_ticks
         self.wants_frames = bool(traces)  # frames one by one only for the traces
+        self.traces = list(traces)
         self.writers = [t.writer for t in traces]  # python-can's, for the frame path
         self.frames = 0
         self.markers = sorted(markers or [])  # (t, text): comments in the traces
@@ -51,17 +52,23 @@ class Recorder(Node):
         self._names = [name for _, name, _ in self.monitored]
         self._latest: dict[str, float] = {}
         if self.stamped:  # the first frame is not at 0: a first event holds the origin
-            for writer in self.writers:
-                writer.log_event("frames stamped when their EOF passed (timed bus)", 0.0)
+            for trace in self.traces:
+                trace.comment("frames stamped when their EOF passed (timed bus)", 0.0)
 
     def on_frame(self, tick: int, frame: can.Message, values) -> None:
+        """Traces a frame taken in at ``tick``, stamped with its virtual time: when it was
+        sent (tick - 1), or on the timed bus when its EOF passed; an EOF exactly at the end
+        of its tick is stamped a microsecond before it, so that every stamp falls inside
+        the tick the frame was on the wire in (what a replay of the trace reads it back by,
+        `cosim.feed.tick_of`)."""
         self.frames += 1
         if not self.writers:
             return
         t = (tick - 1) * self.dt  # sent in the tick before
-        if (
-            frame.timestamp != t and not self.stamped
-        ):  # a backend that stamps receive time: restore virtual time
+        if self.stamped:
+            end = tick * self.dt
+            t = end - 1e-6 if frame.timestamp >= end - 1e-9 else frame.timestamp
+        if frame.timestamp != t:  # a backend that stamps receive time: restore virtual time
             frame = can.Message(
                 timestamp=t,
                 arbitration_id=frame.arbitration_id,
@@ -78,8 +85,8 @@ class Recorder(Node):
     def step(self, t: float, rx: Inputs) -> Mapping[str, Mapping[str, float]]:
         while self.markers and self.markers[0][0] <= t + 1e-9:
             when, text = self.markers.pop(0)
-            for writer in self.writers:
-                writer.log_event(text, when)
+            for trace in self.traces:
+                trace.comment(text, when)
         k = rx.tick
         if k % self.every == 0:
             latest, codecs = self._latest, self.db.by_name

@@ -3,7 +3,8 @@
 The logger (`cosim.recorder.Recorder`) samples the monitored signals S1..S25 from the bus
 into ``signals.parquet``, one column per signal (named as in the DBC, with its unit and
 S-number in the field metadata), and with ``trace`` writes every frame to ``trace.blf`` and
-``trace.asc`` through python-can's writers. The manifest, written last, says what the run
+``trace.asc`` (or the formats it names: ``trace.log`` for candump's tools, TRC, CSV) through
+python-can's writers. The manifest, written last, says what the run
 was (the record its caller gives: scenario, seed, hashes), its backend, the package
 versions, every file and the summary of every node.
 """
@@ -36,7 +37,7 @@ from cosim.runfolder import RunFolder
 from cosim.runtime import NodeRuntime
 from cosim.scheduler import STARTUP, Scheduler
 from cosim.timedbus import TimedBus
-from cosim.traces import TRACE_SUFFIXES, TraceFile
+from cosim.traces import TraceFile, formats
 
 SIGNALS = "signals.parquet"
 
@@ -67,7 +68,7 @@ class RunOptions:
 
     folder: RunFolder | None = None
     record: dict[str, Any] = field(default_factory=dict)
-    trace: bool = False
+    trace: bool | Sequence[str] = False  # the trace formats (True: BLF and ASC)
     realtime: float | None = None
     progress: Callable[[int], None] | None = None
     observers: Sequence[Node] = ()
@@ -95,7 +96,7 @@ def execute(
     record = {**o.record, "backend": bus.interface, "bitrate": bus.bitrate}  # None: ideal
     folder = o.folder
     wire = TimedBus(bus.bitrate, ctx.dt, bus.tx_buffers) if bus.bitrate else None
-    traces = _open_traces(folder) if o.trace else []
+    traces = _open_traces(folder, formats(o.trace)) if o.trace else []
     recorder = Recorder(db, n_ticks, traces, o.markers, stamped=wire is not None)
     started = time.perf_counter()
     try:
@@ -195,10 +196,10 @@ def _carrier(db: Database, bus: BusSpec, loopback: bool):
     return OnBus(bus.open(), known, bus.where), None
 
 
-def _open_traces(folder: RunFolder | None) -> list[TraceFile]:
+def _open_traces(folder: RunFolder | None, kinds: Sequence[str]) -> list[TraceFile]:
     if folder is None:
         raise ConfigError("traces need a run folder")
-    return [folder.trace(f"trace{suffix}") for suffix in TRACE_SUFFIXES]
+    return [folder.trace(f"trace.{kind}") for kind in kinds]
 
 
 def _close_traces(folder: RunFolder | None, traces: list[TraceFile], keep: bool) -> None:

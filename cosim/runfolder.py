@@ -132,9 +132,11 @@ class RunFolder:
             self._add(name)
 
     def forget(self, name: str) -> None:
-        """A file that was not kept after all (a trace of a failed run)."""
+        """A file that is not kept after all (a trace of a failed run): gone, and off the
+        manifest."""
         if name in self.written:
             self.written.remove(name)
+        (self.path / name).unlink(missing_ok=True)
 
     # -- the manifest -----------------------------------------------------------------------
 

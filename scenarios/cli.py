@@ -17,6 +17,7 @@ from cosim.errors import ConfigError
 from cosim.node_process import die_with_parent
 from cosim.runfolder import RunFolder
 from cosim.timedbus import DEFAULT_TX_BUFFERS
+from cosim.traces import formats
 from diagnosis.online.monitor import BusMonitor
 from diagnosis.online.residual_node import ResidualMonitor
 from scenarios.nominal import rate_thresholds, reference, residual_thresholds
@@ -86,7 +87,14 @@ def _bus_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _output_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--trace", action="store_true", help="also write trace.blf and trace.asc")
+    p.add_argument(
+        "--trace",
+        nargs="?",
+        const="blf,asc",
+        metavar="FORMATS",
+        help="also write the bus trace: trace.blf and trace.asc, or the formats named, e.g. "
+        "--trace log (candump's log, which canplayer replays) or --trace blf,log,trc",
+    )
     p.add_argument(
         "--dump",
         action="store_true",
@@ -184,7 +192,7 @@ def _run(args: argparse.Namespace) -> int:
             plan,
             folder,
             bus,
-            trace=args.trace,
+            trace=formats(args.trace) if args.trace else (),
             realtime=args.realtime,
             progress=lambda k: bar.update(k - bar.n),
             loss=args.loss,

@@ -16,9 +16,11 @@ from cosim.dump import line
 from cosim.errors import ConfigError
 from cosim.feed import Feed
 from cosim.live import Live, add_live_bus_arguments
+from cosim.timedbus import DEFAULT_BITRATE
 from cosim.traces import TraceFile
 from diagnosis.online.monitor import BusMonitor
 from scenarios.nominal import rate_thresholds
+from scenarios.replay import monitor_trace
 from scenarios.scenario import VEHICLE_DBC, load_scenario
 
 
@@ -89,8 +91,13 @@ def _dump(args: argparse.Namespace) -> int:
 def add_monitor_command(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "monitor",
-        help="watch a running bus and print the bus monitor's alarms as they happen",
-        description="Join a running bus (udp_multicast or socketcan) and run the bus monitor "
+        help="the bus monitor's alarms on a running bus as they happen, or on a trace",
+        description="With TRACE: the bus monitor and the residual test of eq. (26) on a "
+        "recorded trace (BLF, ASC, candump .log, TRC, CSV; MF4 with asammdf), its frames "
+        "taken tick by tick by their stamps, as the run that wrote it took them; the alarms "
+        "are printed and written to DIR/alarms.json (and residual_alarms.json where the trace "
+        "carries the monitored signals). Without: join a running bus (udp_multicast or "
+        "socketcan) and run the bus monitor "
         "on it: message rates in 1 s windows against thresholds learned from a nominal run, "
         "alive counters, timeouts. Each alarm is printed as it is raised. On a run of the "
         "testbed the monitor follows the run's own clock (its lockstep channel, on the port "
@@ -99,6 +106,33 @@ def add_monitor_command(sub: argparse._SubParsersAction) -> None:
         "raises no alarm, and the monitor stops when the run ends. On a bus with no lockstep "
         "(a real vehicle, a replay) it counts by the wall clock times --speed, with "
         "--tolerance slack on the thresholds.",
+    )
+    p.add_argument(
+        "trace",
+        nargs="?",
+        type=Path,
+        metavar="TRACE",
+        help="a recorded trace to monitor (default: a running bus)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="with TRACE: where the alarms go (default: beside it, NAME-monitor; for a run's "
+        "own trace, beside its run folder, RUN-trace-monitor)",
+    )
+    p.add_argument(
+        "--dbc",
+        type=Path,
+        metavar="FILE",
+        help="the bus's DBC (default: the scenario's, else the testbed's dbc/rbs.dbc)",
+    )
+    p.add_argument(
+        "--bitrate",
+        type=int,
+        default=DEFAULT_BITRATE,
+        metavar="BIT/S",
+        help=f"with TRACE: the bus's bit rate (default: {DEFAULT_BITRATE})",
     )
     add_live_bus_arguments(p)
     p.add_argument(
@@ -118,18 +152,20 @@ def add_monitor_command(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--scenario",
-        default=from_env("RBS_SCENARIO", "profile1"),
-        help="the scenario whose nominal run gives the thresholds "
-        "(default: $RBS_SCENARIO, else profile1)",
+        default=from_env("RBS_SCENARIO"),
+        help="the scenario whose nominal run gives the thresholds (default: $RBS_SCENARIO; "
+        "for a run's own trace, that run's; else profile1)",
     )
     p.set_defaults(func=_monitor)
 
 
 def _monitor(args: argparse.Namespace) -> int:
+    if args.trace is not None:
+        return monitor_trace(args)
     if not args.speed > 0:
         raise ConfigError(f"--speed must be positive, got {args.speed}")
-    scenario = load_scenario(args.scenario)
-    db = load_file(scenario.dbc)
+    scenario = load_scenario(args.scenario or "profile1")
+    db = load_file(args.dbc or scenario.dbc)
     thresholds = rate_thresholds(scenario)
     live = Live(args, db)
     state: dict = {}
