@@ -29,6 +29,8 @@ from scenarios.nominal import rate_thresholds, reference, residual_thresholds
 from scenarios.plan import scenario_of
 from scenarios.scenario import load_scenario
 
+HEAD = 200  # frames looked at before the work: the time origin, whether the bus is ours
+
 
 class _Seen:
     """The IDs of a trace's frames, as they stream past."""
@@ -51,14 +53,20 @@ def monitor_trace(args: argparse.Namespace) -> int:
     first = next(iter(frames), None)  # a file that is not a trace fails here, in one line
     if first is None:
         raise ConfigError(f"{trace}: the trace holds no frame")
+    known = {(c.frame_id, c.is_extended) for c in db.codecs}
+    head = [first, *itertools.islice(frames, HEAD)]
+    if not any((f.arbitration_id, f.is_extended_id) in known for f in head):
+        raise ConfigError(
+            f"{trace}: none of its first {len(head)} frames is a message of {db.name}: not a "
+            "trace of this bus (--dbc?)"
+        )
     folder = RunFolder(out)
-    frames_in = _origin(first, frames, scenario.dt, args.bitrate)
+    frames_in = _origin(head, frames, scenario.dt, args.bitrate)
     monitor = BusMonitor(db, rate_thresholds(scenario))
     residuals = ResidualMonitor(db, reference(scenario), residual_thresholds(scenario, False))
     feed = Feed([monitor, residuals], db, scenario.dt, folder)
     logging.getLogger("rbs.node").setLevel(logging.ERROR)  # foreign frames: counted, said once
     fed = replay(frames_in, feed, scenario.dt)
-    known = {(c.frame_id, c.is_extended) for c in db.codecs}
     ours = sum(n for key, n in frames.ids.items() if key in known)
     if not ours:
         raise ConfigError(
@@ -101,7 +109,7 @@ def _default_out(trace: Path) -> Path:
     return trace.with_name(f"{trace.stem}-monitor")
 
 
-def _origin(first, rest, dt: float, bitrate: int):
+def _origin(head: list, rest, dt: float, bitrate: int):
     """The frames, with the origin of their time restored where a converter moved it.
 
     A trace of the timed bus stamps each frame with its EOF, so its first frame is not at 0
@@ -109,7 +117,7 @@ def _origin(first, rest, dt: float, bitrate: int):
     trace converted to ASC starts at 0 and every stamp is early by that first frame's
     length. Such a trace (stamps not on the ticks, the first at 0) gets it back.
     """
-    head = [first, *itertools.islice(rest, 200)]
+    first = head[0]
     on_ticks = all(abs(f.timestamp / dt - round(f.timestamp / dt)) < 1e-6 for f in head)
     shift = 0.0
     if not on_ticks and first.timestamp == 0.0:

@@ -83,7 +83,7 @@ def test_bad_traces_are_one_line(tmp_path):
     text = tmp_path / "text.blf"
     text.write_text("not a trace\n" * 100)
     cases = [
-        (good, "none of its 2000 frames is a message of rbs.dbc"),
+        (good, "none of its first 201 frames is a message of rbs.dbc"),
         (cut, "cut.blf"),
         (text, "text.blf: not a"),
         (tmp_path / "nosuch.asc", "no such trace file"),
@@ -93,3 +93,31 @@ def test_bad_traces_are_one_line(tmp_path):
         out = rbs("monitor", path, "--scenario", "profile1", "--out", tmp_path / path.stem)
         assert out.returncode == 2 and out.stderr.count("\n") == 1, (path, out.stderr)
         assert message in out.stderr, (path, out.stderr)
+
+
+def test_rbs_plot_draws_a_run_and_a_trace_beside_them(tmp_path):
+    run = tmp_path / "run"
+    made = rbs(
+        "run",
+        "profile2",
+        "--duration",
+        30,
+        "--fault",
+        "F9:onset=10",
+        "--monitor",
+        "--trace",
+        "log",
+        "--out",
+        run,
+    )
+    assert made.returncode == 0, made.stderr
+    for source, png in (
+        (run, tmp_path / "run.png"),
+        (run / "trace.log", tmp_path / "run-trace.png"),
+    ):
+        out = rbs("plot", source, "--signals", "Battery_Current")
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.strip() == str(png)
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    bad = rbs("plot", run, "--signals", "No_Such")
+    assert bad.returncode == 2 and "no signal 'No_Such'" in bad.stderr
