@@ -67,6 +67,10 @@ class Live:
             raise ConfigError(f"a running bus is {' or '.join(LIVE_BUSES)}, not {args.bus}")
         if args.timeout is not None and not args.timeout > 0:
             raise ConfigError(f"--timeout must be positive, got {args.timeout}")
+        if not 1024 <= args.port <= 65533:
+            raise ConfigError(
+                f"--port must be 1024..65533 (the two after it are the run's too), got {args.port}"
+            )
         self.spec = BusSpec(args.bus, args.channel, port=args.port)
         self.channel = self.spec.where
         self.timeout = args.timeout

@@ -107,6 +107,34 @@ def add_monitor_command(sub: argparse._SubParsersAction) -> None:
         "(a real vehicle, a replay) it counts by the wall clock times --speed, with "
         "--tolerance slack on the thresholds.",
     )
+    _trace_arguments(p)
+    add_live_bus_arguments(p)
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=from_env("RBS_REALTIME", 1.0),
+        help="on a bus with no lockstep run: its pace against real time (default: "
+        "$RBS_REALTIME, else 1)",
+    )
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of wall time")
+    p.add_argument(
+        "--tolerance",
+        type=float,
+        default=0.1,
+        help="on a bus with no lockstep run: slack on the rate thresholds for wall-clock "
+        "windows (default: 0.1)",
+    )
+    p.add_argument(
+        "--scenario",
+        default=from_env("RBS_SCENARIO"),
+        help="the scenario whose nominal run gives the thresholds (default: $RBS_SCENARIO; "
+        "for a run's own trace, that run's; else profile1)",
+    )
+    p.set_defaults(func=_monitor)
+
+
+def _trace_arguments(p: argparse.ArgumentParser) -> None:
+    """What ``rbs monitor TRACE`` takes beyond the live options."""
     p.add_argument(
         "trace",
         nargs="?",
@@ -134,29 +162,6 @@ def add_monitor_command(sub: argparse._SubParsersAction) -> None:
         metavar="BIT/S",
         help=f"with TRACE: the bus's bit rate (default: {DEFAULT_BITRATE})",
     )
-    add_live_bus_arguments(p)
-    p.add_argument(
-        "--speed",
-        type=float,
-        default=from_env("RBS_REALTIME", 1.0),
-        help="on a bus with no lockstep run: its pace against real time (default: "
-        "$RBS_REALTIME, else 1)",
-    )
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of wall time")
-    p.add_argument(
-        "--tolerance",
-        type=float,
-        default=0.1,
-        help="on a bus with no lockstep run: slack on the rate thresholds for wall-clock "
-        "windows (default: 0.1)",
-    )
-    p.add_argument(
-        "--scenario",
-        default=from_env("RBS_SCENARIO"),
-        help="the scenario whose nominal run gives the thresholds (default: $RBS_SCENARIO; "
-        "for a run's own trace, that run's; else profile1)",
-    )
-    p.set_defaults(func=_monitor)
 
 
 def _monitor(args: argparse.Namespace) -> int:

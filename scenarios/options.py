@@ -95,14 +95,14 @@ def scenario_from(args: argparse.Namespace) -> Scenario:
 
 
 def port_of(value) -> int:
-    """--port: a UDP port with room for the lockstep channel on the next one."""
+    """--port: a UDP port with room for the lockstep channel on the two after it."""
     try:
         port = int(value)
     except (TypeError, ValueError):
         port = -1
-    if not 1024 <= port <= 65534:
+    if not 1024 <= port <= 65533:
         raise ConfigError(
-            f"--port must be 1024..65534 (the next port is the run's too), got {value}"
+            f"--port must be 1024..65533 (the two after it are the run's too), got {value}"
         )
     return port
 

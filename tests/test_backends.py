@@ -17,6 +17,8 @@ from scenarios.plan import NODES
 from scenarios.run import free_port, run
 from scenarios.scenario import load_scenario
 
+pytestmark = pytest.mark.slow  # each runs the testbed
+
 SCENARIO = load_scenario("profile2").replace(duration=60.0)
 
 

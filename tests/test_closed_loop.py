@@ -9,6 +9,8 @@ import pytest
 from scenarios.run import run
 from scenarios.scenario import load_scenario
 
+pytestmark = pytest.mark.slow  # each runs the testbed
+
 
 @pytest.fixture(scope="module", params=["profile1", "profile2"])
 def nominal(request, tmp_path_factory):

@@ -24,6 +24,8 @@ from scenarios.plan import NODES
 from scenarios.run import free_port, run
 from scenarios.scenario import load_scenario
 
+pytestmark = pytest.mark.slow  # each runs the testbed
+
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "docker" / "compose.yaml"
 VCAN = ROOT / "docker" / "compose.vcan.yaml"

@@ -14,6 +14,8 @@ from studies.dataset import load_dataset
 from studies.matrix import plan, run_matrix
 from studies.report import table4_study, transfer_study
 
+pytestmark = pytest.mark.slow  # each runs the testbed
+
 FAULTS = ["F3", "F7", "F9", "F12", "F14", "F15"]  # faults that show within 100 s
 ONSET, DURATION = 20.0, 300.0
 

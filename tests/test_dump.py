@@ -2,7 +2,10 @@
 
 import subprocess
 
+import pytest
 from support import beside_live_run, rbs_cmd
+
+pytestmark = pytest.mark.slow  # each runs the testbed
 
 
 def test_rbs_dump_prints_decoded_live_frames(tmp_path):

@@ -18,6 +18,8 @@ from faults.catalog import CATALOG, make
 from scenarios.run import run
 from scenarios.scenario import load_scenario
 
+pytestmark = pytest.mark.slow  # each runs the testbed
+
 ONSET = 7.0
 #: Profile 2 (highway) from a lower state of charge, so the engine runs too; noise off, so
 #: that a signature is exact.

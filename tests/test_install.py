@@ -7,6 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.slow  # each runs the testbed
+
 ROOT = Path(__file__).resolve().parent.parent
 EXCLUDED = (".git", ".venv", ".cache", "runs", "build", "dist", "*.egg-info", "__pycache__")
 

@@ -15,6 +15,8 @@ from cosim.errors import ConfigError
 from studies.dataset import load_dataset
 from studies.matrix import plan, run_matrix
 
+pytestmark = pytest.mark.slow  # each runs the testbed
+
 FAULTS = ["F2:onset=10", "F9:onset=10"]
 
 

@@ -11,6 +11,8 @@ from scenarios.nominal import rate_thresholds
 from scenarios.run import run
 from scenarios.scenario import load_scenario
 
+pytestmark = pytest.mark.slow  # each runs the testbed
+
 DB = vehicle_db()
 ONSET = 5.0
 
