@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from diagnosis.outcomes import EPOCH, TestClassifier, from_detection
@@ -79,8 +80,6 @@ class _Outcomes:
     the passed tests' penalty of each fault, and the failed tests as a list of entries."""
 
     def __init__(self, m: Model, obs: np.ndarray):
-        from scipy import sparse
-
         self.shape = obs.shape
         passed = (obs == 0).astype(float)
         self.w_pass = np.matmul(m.A, passed)  # patterns x faults x epochs

@@ -15,9 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import stats
+from sklearn.base import clone
+from sklearn.metrics import confusion_matrix
 from sklearn.model_selection import GridSearchCV, StratifiedKFold
 from sklearn.neighbors import KNeighborsClassifier
-from sklearn.pipeline import FeatureUnion, make_pipeline
+from sklearn.pipeline import FeatureUnion, Pipeline, make_pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
 
@@ -134,8 +136,6 @@ def timed_predict(model, X) -> tuple[np.ndarray, float, float]:
     """A fitted model's predictions on pattern rows ``X``, the time they took a pattern, and
     the time of the classifier alone on its input (a pipeline's last step on what the steps
     before give it; a test-based method from the test outcomes), measured in the same pass."""
-    from sklearn.pipeline import Pipeline
-
     start = time.perf_counter()
     if hasattr(model, "decide"):
         inner, last = model.tests_.outcomes(X), model.decide
@@ -159,9 +159,6 @@ def cross_validate(
     progress: Callable[[str, int], None] | None = None,
 ) -> dict[str, Result]:
     """Every candidate fitted and tested on every fold (a fresh clone each time)."""
-    from sklearn.base import clone
-    from sklearn.metrics import confusion_matrix
-
     results = {name: Result(confusion=np.zeros((len(classes),) * 2, int)) for name in candidates}
     for f, (train, test) in enumerate(folds):
         for name, proto in candidates.items():

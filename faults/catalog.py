@@ -8,6 +8,7 @@ import difflib
 import importlib.util
 import inspect
 import sys
+import traceback
 from pathlib import Path
 
 from cosim.errors import ConfigError
@@ -156,8 +157,6 @@ def _from_file(path: Path, cls_name: str) -> type[FaultScript]:
 
 def where(exc: BaseException, path: Path) -> str:
     """The line of ``path`` an exception was raised from (its innermost frame there)."""
-    import traceback
-
     lines = [f.lineno for f in traceback.extract_tb(exc.__traceback__) if Path(f.filename) == path]
     return str(lines[-1]) if lines else "?"
 

@@ -5,6 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from fmpy.validation import validate_fmu
+
+from cosim.errors import ConfigError
+from plant import bench
+from plant.bench import MANOEUVRES
+from plant.build import fmu_path
+from plant.instance import Plant
+
 
 def add_fmu_command(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -22,10 +30,6 @@ def add_fmu_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _fmu(args: argparse.Namespace) -> int:
-    from fmpy.validation import validate_fmu
-
-    from plant.build import fmu_path
-
     path = fmu_path(cc=args.cc, rebuild=args.rebuild)
     problems = validate_fmu(str(path))
     for problem in problems:
@@ -39,8 +43,6 @@ def _fmu(args: argparse.Namespace) -> int:
 
 
 def add_plant_command(sub: argparse._SubParsersAction) -> None:
-    from plant.bench import MANOEUVRES
-
     listing = "; ".join(f"{m.name}: {m.description}" for m in MANOEUVRES.values())
     p = sub.add_parser(
         "plant",
@@ -73,11 +75,6 @@ def add_plant_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _plant(args: argparse.Namespace) -> int:
-    from cosim.errors import ConfigError
-    from plant import bench
-    from plant.build import fmu_path
-    from plant.instance import Plant
-
     if not args.step > 0:
         raise ConfigError(f"--step must be positive, got {args.step}")
     fmu = fmu_path()

@@ -32,8 +32,10 @@ from fmpy.fmi2 import (
     fmi2Real,
     fmi2ValueReference,
 )
+from fmpy.logging import addLoggerProxy  # formats the FMU's printf-style messages
 
 from cosim.errors import ConfigError, SimulationError
+from plant.build import fmu_path
 
 log = logging.getLogger("plant.fmu")
 
@@ -88,8 +90,6 @@ class Plant:
         name: str = "plant",
     ):
         if fmu is None:
-            from plant.build import fmu_path
-
             fmu = fmu_path()
         self.path = Path(fmu)
         self.model = read_model_description(str(self.path))
@@ -142,8 +142,6 @@ class Plant:
         callbacks.logger = fmi2CallbackLoggerTYPE(logger)
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        from fmpy.logging import addLoggerProxy  # formats the FMU's printf-style messages
-
         addLoggerProxy(ctypes.byref(callbacks))
         return callbacks
 

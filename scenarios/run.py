@@ -10,6 +10,7 @@ waits for nodes started elsewhere; `serve_node` is the body of such a process.
 from __future__ import annotations
 
 import os
+import socket
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import replace
@@ -153,8 +154,6 @@ def serve_node(name: str, index: int, where: Lockstep, run: int = 0, wait: float
 
 def free_port() -> int:
     """A data port for a run of its own (its lockstep channel is on the two above)."""
-    import socket
-
     while True:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as a:
             a.bind(("", 0))

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from cosim.errors import ConfigError
+from faults.catalog import make
 from scenarios.cycles import Cycle, load_cycle
 
 SCENARIO_DIR = Path(__file__).resolve().parent
@@ -94,8 +95,6 @@ def _number(path: Path, key: str, value: Any, positive: bool = False) -> float:
 
 def check_faults(specs: list[str], where: str) -> None:
     """Each fault spec names a fault and valid parameters; a ConfigError says which not."""
-    from faults.catalog import make
-
     for spec in specs:
         try:
             make(spec)

@@ -16,6 +16,7 @@ nothing else.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import time
 import traceback
@@ -151,8 +152,6 @@ def _spec(spec: str, severity: float | None, onset: float | None) -> str:
 
 def random_pairs(n: int, seed: int = 0, second_onset: float = 400.0) -> list[str]:
     """``n`` distinct pairs of faults of Table 2, the second starting at ``second_onset``."""
-    import itertools
-
     pairs = list(itertools.combinations(CATALOG, 2))
     if not 0 < n <= len(pairs):
         raise ConfigError(f"--random-pairs must be 1..{len(pairs)}, got {n}")

@@ -18,10 +18,45 @@ def rbs(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     )
 
 
-def test_help_lists_the_commands():
+COMMANDS = {
+    "cache": "--",
+    "diagnose": "--methods",
+    "dump": "--log",
+    "faults": "",
+    "fmu": "--rebuild",
+    "matrix": "--noise-copies",
+    "monitor": "--tolerance",
+    "node": "--wait",
+    "plant": "--step",
+    "plot": "--signals",
+    "reproduce": "--workers",
+    "run": "--bitrate",
+}
+
+
+def test_help_lists_every_command_with_what_it_does():
+    from importlib.metadata import entry_points
+
+    registered = {ep.name for ep in entry_points(group="rbs.commands")}
+    assert registered == set(COMMANDS)
     out = rbs("--help")
     assert out.returncode == 0
-    assert "fmu" in out.stdout and "plant" in out.stdout
+    listed = dict(
+        line.split(None, 1)
+        for line in out.stdout.splitlines()
+        if line.startswith("    ") and not line.startswith("     ")
+    )
+    assert set(listed) >= registered
+    assert all(len(listed[name].split()) >= 3 for name in registered)  # a line of help each
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_every_command_explains_its_options(command):
+    out = rbs(command, "--help")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith(f"usage: rbs {command}")
+    assert COMMANDS[command] in out.stdout
 
 
 def test_fmu_prints_the_path_on_its_last_line(fmu):
