@@ -84,3 +84,52 @@ def test_rbs_monitor_on_a_live_bus_prints_alarms_as_they_happen(tmp_path):
     assert first[3] == "BattParam_ECU" and 3.0 <= float(first[0]) <= 5.0
     before = [a for a in alarms if float(a[0]) < 3.0]
     assert before == []  # nothing before the fault
+
+
+def test_a_run_behind_its_pace_raises_no_false_alarm_and_says_so(tmp_path):
+    """At a pace no machine keeps, the live monitor follows the run's own clock: nothing
+    before the fault, the fault's message first, and the scheduler says it is behind."""
+    import subprocess
+
+    from support import rbs_cmd
+
+    from scenarios.run import free_port
+
+    port = str(free_port())
+    monitor = subprocess.Popen(
+        rbs_cmd("monitor", "--port", port, "--timeout", "120"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    run = subprocess.run(
+        rbs_cmd(
+            "run",
+            "profile1",
+            "--duration",
+            "20",
+            "--bus",
+            "udp_multicast",
+            "--realtime",
+            "1000",
+            "--fault",
+            "F9:onset=10",
+            "--port",
+            port,
+            "--out",
+            str(tmp_path),
+        ),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    out, err = monitor.communicate(timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "behind the pace" in run.stderr and "not the 1000x asked" in run.stderr
+    pace = json.loads((tmp_path / "manifest.json").read_text())["summary"]["pace"]
+    assert pace["asked"] == 1000 and pace["achieved"] < 1000
+    assert monitor.returncode == 0, err
+    assert "on its own clock" in err
+    alarms = [line.split() for line in out.splitlines() if " s " in line]
+    assert alarms and all(float(a[0]) >= 10.0 for a in alarms), alarms[:3]
+    assert alarms[0][3].startswith("EngineParam_ECU")
