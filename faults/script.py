@@ -222,46 +222,39 @@ class _Adapter(Hook):
         at = f" ({frames[-1].filename}:{frames[-1].lineno})" if frames else ""
         return SimulationError(f"fault {self.script.name}{at}: {describe(exc)}")
 
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, kind, exc, tb) -> bool:
+        """What a script raises (not one of ours) becomes the one-line SimulationError."""
+        if exc is not None and isinstance(exc, Exception) and not isinstance(exc, RbsError):
+            raise self._failed(exc) from exc
+        return False
+
     def on_start(self, runtime: NodeRuntime) -> None:
         self.script.runtime = runtime
         self.script.dt = runtime.dt
-        try:
+        with self:
             self.script.on_start()
-        except RbsError:
-            raise
-        except Exception as exc:
-            raise self._failed(exc) from exc
 
     def on_tick(self, tick: int, t: float) -> None:
         s = self.script
         s.now = t
-        try:
+        with self:
             s.on_tick()
             if s.timer and t + 1e-9 >= s._next_timer:
                 s._next_timer = t + s.timer
                 s.on_timer()
-        except RbsError:
-            raise
-        except Exception as exc:
-            raise self._failed(exc) from exc
 
     def on_rx(self, frame: can.Message) -> can.Message | None:
-        try:
+        with self:
             name = self.script.message_name(frame)
             return self.script.on_message(name, frame) if name else frame
-        except RbsError:
-            raise
-        except Exception as exc:
-            raise self._failed(exc) from exc
 
     def on_tx(self, frame: can.Message) -> can.Message | None:
-        try:
+        with self:
             name = self.script.message_name(frame)
             return self.script.on_tx(name, frame) if name else frame
-        except RbsError:
-            raise
-        except Exception as exc:
-            raise self._failed(exc) from exc
 
 
 def describe(exc: BaseException) -> str:
