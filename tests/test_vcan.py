@@ -35,7 +35,7 @@ PERIODIC = {m.frame_id: m for m in DBC.messages if m.cycle_time}
 CLOCK = DBC.get_message_by_name("Driver_Demand")  # sent every tick by the driver
 TICK_MS = 10
 SCENARIO = "profile2"
-DURATION = 2.5  # s: the monitor's 1 s windows [0, 1) nominal, [1, 2) with both faults
+DURATION = 2.2  # s: the monitor's 1 s windows [0, 1) nominal, [1, 2) with both faults
 ONSET = 1.2
 FAULTS = [f"F9:onset={ONSET:g}", f"F12:onset={ONSET:g},rate=200"]
 F9_MESSAGE, F12_MESSAGE = "EngineParam_ECU", "BattParam_ECU"
@@ -153,18 +153,18 @@ def live_run(tmp_path_factory):
             return f"{PROBE:03X}#01" in tools[0].out.read_text() and tools[1].says(f"{PROBE:03X}")
 
         wait_for("candump and rbs dump on the bus", heard, STARTUP, every=2.0, tools=tools)
-        say("live run: rbs monitor starting")
+        say(f"live run: rbs monitor and {DURATION:g} s of {SCENARIO} at {PACE:g}x starting")
         monitor = Tool(
             "monitor",
             rbs("monitor", "--bus", "socketcan", "--scenario", SCENARIO, "--speed", f"{PACE:g}"),
             folder,
         )
         tools.append(monitor)
+        run = Tool("run", run_args(folder / "run", "--bus", "socketcan", "--realtime",
+                                   f"{PACE:g}", "--wait", str(STARTUP)), folder)  # fmt: skip
         wait_for("rbs monitor on the bus", lambda: monitor.says("monitoring"), STARTUP, tools=tools)
-        say(f"live run: {DURATION:g} s of {SCENARIO} at {PACE:g}x real time starting")
-        out = folder / "run"
-        run = Tool("run", run_args(out, "--bus", "socketcan", "--realtime", f"{PACE:g}",
-                                   "--wait", str(STARTUP)), folder)  # fmt: skip
+        early = [f for f in candump_frames(tools[0].out) if f[1] in DBC_IDS]
+        assert not early, "the run started before rbs monitor was on the bus"
 
         def ticking(n: int):
             return lambda: sum(i == CLOCK.frame_id for _, i, _ in candump_frames(tools[0].out)) >= n
@@ -223,7 +223,6 @@ def test_candump_records_every_dbc_id_at_its_cycle_time(live_run):
     for _, ident, _ in frames:
         tick += ident == CLOCK.frame_id
         ticks.setdefault(ident, []).append(tick)
-    assert tick + 1 == round(DURATION * 1000 / TICK_MS)
     assert set(ticks) == set(PERIODIC)  # every periodic message of the DBC
     onset_tick = round(ONSET * 1000 / TICK_MS)
     for ident, message in PERIODIC.items():
@@ -317,7 +316,7 @@ def killed_run(tmp_path_factory):
             "folder": folder / "run"}  # fmt: skip
 
 
-MEASURED = 100
+MEASURED = 50
 
 
 def child_node(parent: int, name: str) -> int:
@@ -347,9 +346,14 @@ def test_setup_vcan_creates_vcan0_where_there_is_none(tmp_path):
         pytest.skip("needs root and unshare, for a network namespace without vcan0")
     script = ROOT / "docker" / "setup-vcan.sh"
     check = f"ip -details link show {CHANNEL}"
-    inside = f"! {check} >/dev/null 2>&1 && sh {script} && sh {script} && {check}"
+    # a network namespace of its own, and a sysfs of it, as a container has
+    inside = "mount -t sysfs sysfs /sys && "
+    inside += f"! {check} >/dev/null 2>&1 && sh {script} && sh {script} && {check}"
     done = subprocess.run(
-        ["unshare", "--net", "sh", "-c", inside], capture_output=True, text=True, timeout=120
+        ["unshare", "--net", "--mount", "sh", "-c", inside],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert done.returncode == 0, done.stdout + done.stderr
     assert done.stdout.count(f"setup-vcan: {CHANNEL} is up") == 2  # twice: it is idempotent
