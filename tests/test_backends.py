@@ -67,10 +67,8 @@ def _vcan0() -> bool:
     return os.path.exists("/sys/class/net/vcan0")
 
 
-@pytest.mark.skipif(not _vcan0(), reason="no vcan0 here (the kernel has no SocketCAN); see README")
-def test_socketcan_gives_the_same_bits(reference, tmp_path):
-    run(SCENARIO, tmp_path, BusSpec("socketcan", "vcan0"))
-    assert same_signals(reference, tmp_path)
+# The socketcan backend on a real vcan0 (signals and frames against the in-process run, the
+# tools beside it, a killed node): tests/test_vcan.py, in the test guest where there is none.
 
 
 def test_traces_are_readable_by_python_can(reference):

@@ -7,7 +7,6 @@ import json
 import os
 import re
 import shlex
-import shutil
 import subprocess
 import time
 from collections import Counter
@@ -17,6 +16,7 @@ import can
 import pyarrow.parquet as pq
 import pytest
 import yaml
+from engine import compose_tool
 from support import rbs_cmd
 
 from cosim.multiproc import free_ports
@@ -31,18 +31,6 @@ SERVICES = {"scheduler", *NODES, "monitor", "logger"}
 ONSET = 10.0
 #: The run's settings, as a user puts them in docker/.env (the rest keep the file's defaults).
 SETTINGS = {"RBS_DURATION": "30", "RBS_FAULTS": f"F9:onset={ONSET:g}", "RBS_REALTIME": "2"}
-
-
-def compose_tool() -> list[str] | None:
-    """docker-compose (v1, Debian's package) or the docker compose plugin, if installed:
-    both check a compose file without a Docker engine."""
-    if shutil.which("docker-compose"):
-        return ["docker-compose"]
-    if shutil.which("docker"):
-        version = subprocess.run(["docker", "compose", "version"], capture_output=True)
-        if version.returncode == 0:
-            return ["docker", "compose"]
-    return None
 
 
 @pytest.mark.skipif(compose_tool() is None, reason="no docker-compose or docker compose here")

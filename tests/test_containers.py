@@ -25,6 +25,7 @@ pytestmark = pytest.mark.docker
 
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "docker" / "compose.yaml"
+VCAN = ROOT / "docker" / "compose.vcan.yaml"
 IMAGE = yaml.safe_load(COMPOSE.read_text())["services"]["scheduler"]["image"]
 ONSET = 10.0
 SETTINGS = {"RBS_DURATION": "30", "RBS_FAULTS": f"F9:onset={ONSET:g}"}  # real time: the default
@@ -152,12 +153,13 @@ class Compose:
     """docker/compose.yaml run under its own project name, in a folder of its own: a copy of
     the file in ``folder/docker``, so that its ``../runs`` is ``folder/runs``."""
 
-    def __init__(self, folder: Path, settings: dict[str, str]):
+    def __init__(self, folder: Path, settings: dict[str, str], files=(COMPOSE,)):
         tool = docker_engine.compose_tool()
         if tool is None:
             pytest.fail("neither docker compose nor docker-compose is installed")
         (folder / "docker").mkdir(parents=True)
-        shutil.copy(COMPOSE, folder / "docker" / "compose.yaml")
+        for file in files:
+            shutil.copy(file, folder / "docker" / file.name)
         self.runs = folder / "runs"
         self.runs.mkdir()
         env = {k: v for k, v in os.environ.items() if not k.startswith("RBS_")}
@@ -168,7 +170,8 @@ class Compose:
             env.update(RBS_UID=str(os.getuid()), RBS_GID=str(os.getgid()))
         self.env = env
         self.project = f"rbs-test-{os.getpid()}-{folder.name}".lower().replace("_", "-")
-        self.base = [*tool, "-f", str(folder / "docker" / "compose.yaml"), "-p", self.project]
+        chosen = [a for f in files for a in ("-f", str(folder / "docker" / f.name))]
+        self.base = [*tool, *chosen, "-p", self.project]
 
     def __call__(self, *args: str, timeout: float = 600, check: bool = True):
         return subprocess.run(
@@ -274,3 +277,46 @@ def test_docker_kill_of_a_node_is_named_by_the_scheduler_in_its_silence_time(
     assert took < SILENCE + ENGINE_SLACK
     manifest = json.loads((compose.runs / "profile1" / "manifest.json").read_text())
     assert manifest["complete"] is False and "bcu" in manifest["error"]
+
+
+def capabilities(compose: Compose, service: str) -> int:
+    """The effective capabilities of a container of ``service``, as a bit mask."""
+    argv = [
+        "run",
+        "--rm",
+        "--no-deps",
+        "--entrypoint",
+        "grep",
+        service,
+        "CapEff",
+        "/proc/self/status",
+    ]
+    out = compose(*argv, timeout=300).stdout
+    return int(out.split()[-1], 16)
+
+
+def test_in_the_vcan_variant_only_the_vcan_service_may_configure_the_network(built, tmp_path):
+    compose = Compose(tmp_path, {}, files=(COMPOSE, VCAN))
+    try:
+        net_admin = 1 << 12  # CAP_NET_ADMIN
+        assert capabilities(compose, "vcan") == net_admin
+        assert capabilities(compose, "scheduler") == 0
+    finally:
+        compose.down()
+
+
+def host_has_vcan() -> bool:
+    release = os.uname().release
+    return Path("/sys/module/vcan").exists() or any(Path("/lib/modules", release).rglob("vcan.ko*"))
+
+
+def test_the_vcan_service_says_in_one_line_why_it_cannot_make_vcan0_here(built, tmp_path):
+    if host_has_vcan():
+        pytest.skip("this host's kernel has vcan: the service would make vcan0 on it")
+    compose = Compose(tmp_path, {}, files=(COMPOSE, VCAN))
+    try:
+        done = compose("run", "--rm", "--no-deps", "vcan", check=False, timeout=300)
+    finally:
+        compose.down()
+    assert done.returncode == 1
+    assert "setup-vcan: cannot create vcan0: load the module on the host first" in done.stderr

@@ -11,7 +11,9 @@ that the project, its venv and can-utils run there unchanged on a real ``vcan0``
   script, run in a chroot of the host's root), and its output and exit status back.
 
 QEMU emulates the CPU (TCG, ``-cpu max``: the default model lacks instructions numpy's
-wheels use). KVM is not used: a KVM guest hangs on the machines this was made on.
+wheels use). KVM is not used: with it the guest hangs once the kernel is decompressed, on
+the 2-core machines CI runs on. Emulated, every Python start-up takes seconds: keep the
+guest's work small.
 """
 
 from __future__ import annotations
@@ -243,6 +245,9 @@ def initramfs(k: Kernel) -> Path:
     part = path.with_suffix(".part")
     write_cpio(part, entries)
     part.rename(path)
+    for old in k.folder.glob("initramfs-*.cpio"):
+        if old != path:
+            old.unlink(missing_ok=True)
     return path
 
 
@@ -335,11 +340,12 @@ def boot(
     timeout: float = 3600.0,
     echo=None,
     log=sys.stderr,
+    started=None,
 ) -> Outcome:
     """Boots the guest, runs ``command`` in the project's folder with the environment of
     `guest_env` (for the interpreter ``python``) and powers it off. ``share`` is the empty
     folder the guest writes back to; the console output goes to ``share/console.log``, and
-    line by line to ``echo`` if given."""
+    line by line to ``echo`` if given; ``started`` is called with the QEMU process."""
     k = kernel(log)
     ramfs = initramfs(k)
     qemu = _tool("qemu-system-x86_64")
@@ -358,6 +364,8 @@ def boot(
         "-nic", "none",
         "-kernel", str(k.image),
         "-initrd", str(ramfs),
+        # the emulated TSCs look out of step to the kernel, and its fallback, the HPET, makes
+        # every clock read an emulated device access: trust the TSC
         "-append", "console=ttyS0 panic=-1 quiet loglevel=3 tsc=reliable clocksource=tsc",
         "-virtfs", f"local,path=/,mount_tag=host,{HOST_ROOT}",
         "-virtfs", f"local,path={share},mount_tag=share,security_model=passthrough",
@@ -368,6 +376,8 @@ def boot(
     proc = subprocess.Popen(
         argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
     )
+    if started is not None:
+        started(proc)
     try:
         with open(share / "console.log", "w") as console:
             for raw in _lines(proc, start + timeout):

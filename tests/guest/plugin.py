@@ -14,6 +14,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,7 +71,8 @@ def read_junit(path: Path) -> dict[tuple[str, str], Verdict]:
 class GuestRun:
     """The one boot of the guest for this session: prepared on the host (the FMU and the
     monitor's thresholds into the cache, which the guest copies), then the selected node ids
-    run by pytest in the guest. Boots at the first verdict asked for."""
+    run by pytest in the guest. It runs beside the host's tests, from the start of the test
+    loop (`start`); the first verdict asked for waits for it."""
 
     def __init__(self, nodeids: list[str], rootdir: Path):
         self.nodeids = nodeids
@@ -79,10 +81,18 @@ class GuestRun:
         self.problem = ""
         self.outcome: boot.Outcome | None = None
         self.share: Path | None = None
+        self.thread: threading.Thread | None = None
+        self.qemu: subprocess.Popen | None = None
+
+    def start(self) -> None:
+        if self.thread is None:
+            self.thread = threading.Thread(target=self._run, name="rbs-guest", daemon=True)
+            self.thread.start()
 
     def verdict(self, nodeid: str) -> Verdict:
-        if self.verdicts is None:
-            self._run()
+        self.start()
+        assert self.thread is not None
+        self.thread.join()
         assert self.verdicts is not None
         found = self.verdicts.get(junit_address(nodeid))
         if found is None:
@@ -91,20 +101,24 @@ class GuestRun:
         return found
 
     def _run(self) -> None:
-        self.verdicts = {}
         self.share = Path(tempfile.mkdtemp(prefix="rbs-guest-"))
         try:
             boot.prepare_cache(sys.executable, self.share)
             command = boot.guest_pytest(sys.executable, self.nodeids, self.rootdir)
-            self.outcome = boot.boot(command, self.share)
-        except (boot.GuestError, OSError, subprocess.CalledProcessError) as exc:
-            self.problem = f"the test guest did not run: {exc}"
+            self.outcome = boot.boot(command, self.share, started=self._started)
+        except Exception as exc:  # in this thread: told as each guest test's failure
+            self.problem = f"the test guest did not run: {type(exc).__name__}: {exc}"
+            self.verdicts = {}
             return
         junit = self.share / "junit.xml"
         if not junit.exists():
             self.problem = f"the guest wrote no results (exit status {self.outcome.status})"
+            self.verdicts = {}
             return
         self.verdicts = read_junit(junit)
+
+    def _started(self, proc: subprocess.Popen) -> None:
+        self.qemu = proc
 
     def _console_tail(self, lines: int = 40) -> str:
         if self.outcome is None:
@@ -113,6 +127,9 @@ class GuestRun:
         return f"--- the guest's console, last {lines} lines ---\n{tail}"
 
     def cleanup(self, keep: bool) -> None:
+        if self.qemu is not None and self.qemu.poll() is None:  # the session was interrupted
+            self.qemu.kill()
+            self.qemu.wait()
         if self.share is not None and not keep:
             shutil.rmtree(self.share, ignore_errors=True)
 
@@ -178,6 +195,10 @@ class GuestPlugin:
                 )
                 stand_in.add_marker(MARKER)
                 items[n] = stand_in
+
+    def pytest_runtestloop(self, session):
+        if self.run is not None and not session.config.option.collectonly:
+            self.run.start()  # beside the host's tests
 
     def pytest_runtest_logreport(self, report):
         if report.failed and self.run is not None:
