@@ -1,5 +1,7 @@
 """Shared fixtures: the plant FMU is built once per test session (through the cache). The
-tests marked ``vcan`` run in the test guest where this machine has no vcan0 (tests/guest/)."""
+tests marked ``vcan`` run in the test guest where this machine has no vcan0 (tests/guest/),
+beside the others; those marked ``docker`` run last, once the guest is done, since the
+compose run keeps real time on a machine that is not busy with the guest."""
 
 import pytest
 from guest.plugin import GuestPlugin
@@ -9,6 +11,10 @@ from plant.build import fmu_path
 
 def pytest_configure(config):
     config.pluginmanager.register(GuestPlugin(), "rbs-guest")
+
+
+def pytest_collection_modifyitems(items):
+    items.sort(key=lambda item: item.get_closest_marker("docker") is not None)
 
 
 @pytest.fixture(scope="session")
