@@ -17,6 +17,19 @@ def pytest_collection_modifyitems(items):
     items.sort(key=lambda item: item.get_closest_marker("docker") is not None)
 
 
+def pytest_terminal_summary(terminalreporter):
+    """What tests recorded with ``record_property`` (times, factors), at the end."""
+    recorded = [
+        (report.nodeid, key, value)
+        for report in terminalreporter.getreports("passed")
+        for key, value in report.user_properties
+    ]
+    if recorded:
+        terminalreporter.section("recorded")
+        for nodeid, key, value in recorded:
+            terminalreporter.line(f"{nodeid}: {key}: {value}")
+
+
 @pytest.fixture(scope="session")
 def fmu():
     return fmu_path()

@@ -4,8 +4,8 @@ guest's verdict for the same node id (with the guest's failure text), so that a 
 ``pytest`` on the host shows them one by one. Where it has ``vcan0`` (the guest itself, or a
 host with the module) they run as they are; where neither, they skip with the reason.
 
-The guest's pytest writes JUnit XML to the writable share; its records (`record_property`)
-and the guest's times are shown in the terminal summary."""
+The guest's pytest writes JUnit XML to the writable share; the guest's times are shown in the
+terminal summary, its tests' records (`record_property`) as the host's own."""
 
 from __future__ import annotations
 
@@ -215,8 +215,6 @@ class GuestPlugin:
         tr.line(f"booted in {boot_s}, powered off after {o.wall_seconds:.0f} s")
         for (classname, name), v in sorted((run.verdicts or {}).items()):
             tr.line(f"{v.seconds:7.1f} s  {v.outcome:<8} {classname}::{name}")
-            for key, value in v.properties:
-                tr.line(f"           {key}: {value}")
         if self.failed and run.share is not None:
             tr.line(f"the guest's console and results: {run.share}")
 
