@@ -2,12 +2,13 @@
 ``rbs``, can-utils and python-can's tools (marker ``vcan``: where this machine has no vcan0
 these run in the test guest, tests/guest/).
 
-One multi-process run (`live_run`) is shared by most checks, since every Python start-up is
-slow in an emulated guest: a few seconds of Profile 2 with F9 and F12, paced at ``PACE``
-times real time (a pace the guest keeps: the live monitor reads the wall clock), with
-``candump -L``, ``rbs dump``, ``python -m can.logger`` and ``rbs monitor`` beside it and a
-``cansend`` of an ID outside the DBC during it. A second run (`killed_run`), unpaced, gives
-the bus's real-time factor and then loses a node to SIGKILL."""
+Every Python start-up is slow in an emulated guest, so two runs serve all the checks. First
+`killed_run`, unpaced, gives the bus's real-time factor and then loses a node to SIGKILL.
+Then `live_run`, shared by the rest: a few seconds of Profile 2 with F9 and F12, paced at
+``PACE`` times real time (a pace the guest keeps: the live monitor reads the wall clock, so
+in the guest it waits until its host has no other tests running), with ``candump -L``,
+``rbs dump``, ``python -m can.logger`` and ``rbs monitor`` beside it and a ``cansend`` of an
+ID outside the DBC during it."""
 
 from __future__ import annotations
 
@@ -130,11 +131,118 @@ def wait_for(what: str, ok, timeout: float, every: float = 0.5, tools=()) -> Non
 
 
 @pytest.fixture(scope="module")
+def killed_run(tmp_path_factory):
+    """An unpaced run with candump beside it: its ticks a second of wall time, measured
+    from candump's stamps over ``MEASURED`` ticks, then one node killed by its PID."""
+    folder = tmp_path_factory.mktemp("killed")
+    say("killed run: starting, unpaced")
+    candump = Tool("candump", ["stdbuf", "-oL", "candump", "-L", CHANNEL], folder)
+    run = Tool(
+        "run",
+        rbs("run", SCENARIO, "--duration", "600", "--bus", "socketcan", "--wait", str(STARTUP),
+            "--out", str(folder / "run")),
+        folder,
+    )  # fmt: skip
+    try:
+
+        def clock() -> list[float]:
+            return [t for t, i, _ in candump_frames(candump.out) if i == CLOCK.frame_id]
+
+        wait_for("the unpaced run's ticks", lambda: len(clock()) > MEASURED, 2 * STARTUP,
+                 tools=[run, candump])  # fmt: skip
+        stamps = clock()
+        say(f"killed run: {len(stamps)} ticks seen, killing bcu")
+        rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+        victim = child_node(run.proc.pid, "bcu")
+        os.kill(victim, signal.SIGKILL)
+        killed = time.monotonic()
+        code = run.proc.wait(timeout=120)
+        took = time.monotonic() - killed
+    finally:
+        candump.stop()
+        run.stop()
+    return {"code": code, "took": took, "err": run.err.read_text(), "ticks_per_s": rate,
+            "folder": folder / "run"}  # fmt: skip
+
+
+MEASURED = 50
+
+
+def child_node(parent: int, name: str) -> int:
+    """The PID of node ``name``'s process among the children of ``parent``."""
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            ppid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == parent and b"node" in argv and name.encode() in argv:
+            return int(pid)
+    raise AssertionError(f"no process of node {name} under {parent}")
+
+
+def test_a_killed_node_ends_the_run_named_within_5_s(killed_run):
+    assert killed_run["code"] != 0
+    assert "node 'bcu' died" in killed_run["err"], killed_run["err"]
+    assert killed_run["took"] < 5.0
+    manifest = json.loads((killed_run["folder"] / "manifest.json").read_text())
+    assert manifest["complete"] is False and "bcu" in manifest["error"]
+    assert not (killed_run["folder"] / "signals.parquet").exists()
+
+
+def test_setup_vcan_creates_vcan0_where_there_is_none(tmp_path):
+    if os.geteuid() != 0 or shutil.which("unshare") is None:
+        pytest.skip("needs root and unshare, for a network namespace without vcan0")
+    script = ROOT / "docker" / "setup-vcan.sh"
+    check = f"ip -details link show {CHANNEL}"
+    # a network namespace of its own, and a sysfs of it, as a container has
+    inside = "mount -t sysfs sysfs /sys && "
+    inside += f"! {check} >/dev/null 2>&1 && sh {script} && sh {script} && {check}"
+    done = subprocess.run(
+        ["unshare", "--net", "--mount", "sh", "-c", inside],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.count(f"setup-vcan: {CHANNEL} is up") == 2  # twice: it is idempotent
+    assert "vcan" in done.stdout.split(f"{CHANNEL}:", 1)[1] and "UP" in done.stdout
+
+
+def test_the_socketcan_real_time_factor_against_the_in_process_one(
+    killed_run, reference, record_property
+):
+    socketcan = killed_run["ticks_per_s"] * TICK_MS / 1000
+    summary = (reference / "stdout.txt").read_text().splitlines()[0]
+    m = re.search(r"(\d+(?:\.\d+)?) s on rbs_local in (\d+(?:\.\d+)?) s", summary)
+    assert m, summary
+    in_process = float(m[1]) / float(m[2])
+    line = (
+        f"socketcan {socketcan:.3f}x real time (9 processes, ticks a second of wall time "
+        f"between two of candump's stamps), in-process {in_process:.2f}x (the whole run): "
+        f"ratio {socketcan / in_process:.3f}"
+    )
+    print(line)
+    record_property("real-time factors", line)
+    assert socketcan > 0 and in_process > 0
+
+
+def wait_for_quiet() -> None:
+    """Where the file $RBS_GUEST_QUIET is named (by the host of the test guest), waits for it
+    to appear: the host's other tests are done, so that a paced run keeps its pace."""
+    quiet = os.environ.get("RBS_GUEST_QUIET")
+    if quiet and not os.path.exists(quiet):
+        say("live run: waiting for the host's other tests to end")
+        wait_for("the host's other tests to end", lambda: os.path.exists(quiet), 4 * 3600, 2.0)
+
+
+@pytest.fixture(scope="module")
 def live_run(tmp_path_factory):
     """The shared run on vcan0 and what the tools beside it recorded: returns the folder
     holding run/ (the run folder), the tools' outputs and the run's stdout."""
     if shutil.which("candump") is None or shutil.which("cansend") is None:
         pytest.fail("can-utils (candump, cansend) is not installed")
+    wait_for_quiet()
     folder = tmp_path_factory.mktemp("live")
     tools = [
         Tool("candump", ["stdbuf", "-oL", "candump", "-L", CHANNEL], folder),
@@ -279,100 +387,3 @@ def test_rbs_monitor_raises_f12s_rate_alarm_after_its_onset_and_nothing_before(l
     rate = [a for a in alarms if a[2:4] == ["rate_high", F12_MESSAGE]]
     assert rate, "\n".join(lines)
     assert any(a[2:4] == ["counter", F9_MESSAGE] for a in alarms), "\n".join(lines)
-
-
-@pytest.fixture(scope="module")
-def killed_run(tmp_path_factory):
-    """An unpaced run with candump beside it: its ticks a second of wall time, measured
-    from candump's stamps over ``MEASURED`` ticks, then one node killed by its PID."""
-    folder = tmp_path_factory.mktemp("killed")
-    say("killed run: starting, unpaced")
-    candump = Tool("candump", ["stdbuf", "-oL", "candump", "-L", CHANNEL], folder)
-    run = Tool(
-        "run",
-        rbs("run", SCENARIO, "--duration", "600", "--bus", "socketcan", "--wait", str(STARTUP),
-            "--out", str(folder / "run")),
-        folder,
-    )  # fmt: skip
-    try:
-
-        def clock() -> list[float]:
-            return [t for t, i, _ in candump_frames(candump.out) if i == CLOCK.frame_id]
-
-        wait_for("the unpaced run's ticks", lambda: len(clock()) > MEASURED, 2 * STARTUP,
-                 tools=[run, candump])  # fmt: skip
-        stamps = clock()
-        say(f"killed run: {len(stamps)} ticks seen, killing bcu")
-        rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
-        victim = child_node(run.proc.pid, "bcu")
-        os.kill(victim, signal.SIGKILL)
-        killed = time.monotonic()
-        code = run.proc.wait(timeout=120)
-        took = time.monotonic() - killed
-    finally:
-        candump.stop()
-        run.stop()
-    return {"code": code, "took": took, "err": run.err.read_text(), "ticks_per_s": rate,
-            "folder": folder / "run"}  # fmt: skip
-
-
-MEASURED = 50
-
-
-def child_node(parent: int, name: str) -> int:
-    """The PID of node ``name``'s process among the children of ``parent``."""
-    for pid in filter(str.isdigit, os.listdir("/proc")):
-        try:
-            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-            ppid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
-        except (OSError, ValueError, IndexError):
-            continue
-        if ppid == parent and b"node" in argv and name.encode() in argv:
-            return int(pid)
-    raise AssertionError(f"no process of node {name} under {parent}")
-
-
-def test_a_killed_node_ends_the_run_named_within_5_s(killed_run):
-    assert killed_run["code"] != 0
-    assert "node 'bcu' died" in killed_run["err"], killed_run["err"]
-    assert killed_run["took"] < 5.0
-    manifest = json.loads((killed_run["folder"] / "manifest.json").read_text())
-    assert manifest["complete"] is False and "bcu" in manifest["error"]
-    assert not (killed_run["folder"] / "signals.parquet").exists()
-
-
-def test_setup_vcan_creates_vcan0_where_there_is_none(tmp_path):
-    if os.geteuid() != 0 or shutil.which("unshare") is None:
-        pytest.skip("needs root and unshare, for a network namespace without vcan0")
-    script = ROOT / "docker" / "setup-vcan.sh"
-    check = f"ip -details link show {CHANNEL}"
-    # a network namespace of its own, and a sysfs of it, as a container has
-    inside = "mount -t sysfs sysfs /sys && "
-    inside += f"! {check} >/dev/null 2>&1 && sh {script} && sh {script} && {check}"
-    done = subprocess.run(
-        ["unshare", "--net", "--mount", "sh", "-c", inside],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert done.stdout.count(f"setup-vcan: {CHANNEL} is up") == 2  # twice: it is idempotent
-    assert "vcan" in done.stdout.split(f"{CHANNEL}:", 1)[1] and "UP" in done.stdout
-
-
-def test_the_socketcan_real_time_factor_against_the_in_process_one(
-    killed_run, reference, record_property
-):
-    socketcan = killed_run["ticks_per_s"] * TICK_MS / 1000
-    summary = (reference / "stdout.txt").read_text().splitlines()[0]
-    m = re.search(r"(\d+(?:\.\d+)?) s on rbs_local in (\d+(?:\.\d+)?) s", summary)
-    assert m, summary
-    in_process = float(m[1]) / float(m[2])
-    line = (
-        f"socketcan {socketcan:.3f}x real time (9 processes, ticks a second of wall time "
-        f"between two of candump's stamps), in-process {in_process:.2f}x (the whole run): "
-        f"ratio {socketcan / in_process:.3f}"
-    )
-    print(line)
-    record_property("real-time factors", line)
-    assert socketcan > 0 and in_process > 0

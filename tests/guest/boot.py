@@ -38,6 +38,8 @@ MODULES = ("virtio_pci", "9pnet_virtio", "9p", "vcan", "can-raw")
 GUEST_TMP = "/dev/shm"
 GUEST_SHARE = f"{GUEST_TMP}/share"
 GUEST_CACHE = f"{GUEST_TMP}/rbs-cache"
+#: Made in the share by the host once its other tests are done (see tests/test_vcan.py).
+QUIET = "quiet"
 MEMORY = "3G"
 #: The host's root as the guest sees it: read-only; files of every device under it told apart
 HOST_ROOT = "security_model=passthrough,readonly=on,multidevs=remap"
@@ -329,7 +331,7 @@ def guest_env(python: str) -> dict[str, str]:
         "PYTHONDONTWRITEBYTECODE": "1",
         "MPLBACKEND": "Agg",
         "LANG": "C.UTF-8",
-        "RBS_GUEST": "1",
+        "RBS_GUEST_QUIET": f"{GUEST_SHARE}/{QUIET}",
     }
 
 

@@ -83,6 +83,7 @@ class GuestRun:
         self.share: Path | None = None
         self.thread: threading.Thread | None = None
         self.qemu: subprocess.Popen | None = None
+        self.quiet = threading.Event()
 
     def start(self) -> None:
         if self.thread is None:
@@ -90,7 +91,10 @@ class GuestRun:
             self.thread.start()
 
     def verdict(self, nodeid: str) -> Verdict:
+        """The guest's verdict on a test: asked for once the host's other tests are done,
+        which the guest is told (its paced run waits for a quiet host)."""
         self.start()
+        self.quiet.set()
         assert self.thread is not None
         self.thread.join()
         assert self.verdicts is not None
@@ -105,6 +109,7 @@ class GuestRun:
         try:
             boot.prepare_cache(sys.executable, self.share)
             command = boot.guest_pytest(sys.executable, self.nodeids, self.rootdir)
+            threading.Thread(target=self._tell_quiet, daemon=True).start()
             self.outcome = boot.boot(command, self.share, started=self._started)
         except Exception as exc:  # in this thread: told as each guest test's failure
             self.problem = f"the test guest did not run: {type(exc).__name__}: {exc}"
@@ -116,6 +121,11 @@ class GuestRun:
             self.verdicts = {}
             return
         self.verdicts = read_junit(junit)
+
+    def _tell_quiet(self) -> None:
+        self.quiet.wait()
+        if self.share is not None:
+            (self.share / boot.QUIET).touch()
 
     def _started(self, proc: subprocess.Popen) -> None:
         self.qemu = proc
