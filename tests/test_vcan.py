@@ -333,8 +333,8 @@ def test_candump_records_every_dbc_id_at_its_cycle_time(live_run):
         ticks.setdefault(ident, []).append(tick)
     assert set(ticks) == set(PERIODIC)  # every periodic message of the DBC
     onset_tick = round(ONSET * 1000 / TICK_MS)
-    for ident, message in PERIODIC.items():
-        seen = [t for t in ticks[ident] if message.name != F12_MESSAGE or t < onset_tick]
+    for ident, message in PERIODIC.items():  # F12's flood from its onset, give or take a tick
+        seen = [t for t in ticks[ident] if message.name != F12_MESSAGE or t < onset_tick - 1]
         gaps = Counter(b - a for a, b in zip(seen, seen[1:], strict=False))
         cycle = message.cycle_time // TICK_MS
         assert gaps.most_common(1)[0][0] == cycle, (message.name, gaps)
