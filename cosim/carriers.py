@@ -44,6 +44,9 @@ class Inline:
             frames += wire.read_frames(payload, count, t, self.wanted)
         return frames, []
 
+    def discard(self) -> None:
+        pass
+
     def close(self) -> None:
         pass
 
@@ -137,10 +140,16 @@ class OnBus:
         self.pending = deque(rest)
         self.taken += 1
         frames = [e[0] for e in taken]
-        for frame in frames:  # stamped when it was sent, as on every other bus
-            frame.timestamp = t
         foreign, self.foreign = self.foreign, []
+        for frame in (*frames, *foreign):  # stamped with the tick's time, as on every bus
+            frame.timestamp = t
         return frames, foreign
+
+    def discard(self) -> None:
+        """Drops every frame heard so far (a follower's, from before the run it follows)."""
+        self._read()
+        self.pending.clear()
+        self.foreign = []
 
     def close(self) -> None:
         self.bus.shutdown()

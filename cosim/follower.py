@@ -37,7 +37,9 @@ class Follower:
         self.heard: float | None = None  # monotonic time of the run's last datagram
         self.next: int | None = None
 
-    def _take(self, timeout: float) -> None:
+    def hear(self, timeout: float) -> None:
+        """Takes in the datagrams that come within ``timeout`` seconds, keeping the ticks
+        for `poll`."""
         data = self.link.recv(timeout)
         for item in [data, *self.link.drain()] if data is not None else []:
             try:
@@ -59,7 +61,7 @@ class Follower:
     def poll(self, timeout: float) -> list[tuple[int, list[can.Message], list]]:
         """(tick, the frames sent in it, foreign frames heard meanwhile) of the ticks that
         came within ``timeout`` seconds, in order."""
-        self._take(timeout)
+        self.hear(timeout)
         out = []
         for k in sorted(self.ticks):
             d = self.ticks.pop(k)
@@ -72,7 +74,7 @@ class Follower:
                 if time.monotonic() > deadline:  # the bus lost them: say so, go on
                     self.lost += 1
                     break
-                self._take(0.05)
+                self.hear(0.05)
             else:
                 frames, foreign = self.carrier.take(sections, d.time)
                 out.append((k, canonical(frames), foreign))
@@ -92,6 +94,10 @@ class Follower:
             quiet_since = self.heard if self.heard is not None else start
             if wait is not None and time.monotonic() - quiet_since > wait:
                 return
+
+    def forget_bus(self) -> None:
+        """Drops the frames heard on the run's bus so far: from before this run."""
+        self.carrier.discard()
 
     def close(self) -> None:
         self.link.close()

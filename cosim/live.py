@@ -60,9 +60,19 @@ def add_live_bus_arguments(p: argparse.ArgumentParser) -> None:
 class Live:
     """A running bus as the options name it: `run` calls ``on_tick(tick, frames)`` for every
     tick of a lockstep run, or ``on_frame(frame)`` for every frame of a bus without one,
-    until the run ends, ``stop()`` says so or nothing has been heard for ``timeout``."""
+    until the run ends, ``stop()`` says so or nothing has been heard for ``timeout``.
 
-    def __init__(self, args: argparse.Namespace, db, say: Callable[[str], None] | None = None):
+    A tool that has been counting by the wall clock (frames came with no run) follows a run
+    that starts later on its own clock, if ``rejoin`` (the frames heard before it dropped
+    from the run's); else it stays on the wall clock (a trace that began in wall time)."""
+
+    def __init__(
+        self,
+        args: argparse.Namespace,
+        db,
+        say: Callable[[str], None] | None = None,
+        rejoin: bool = True,
+    ):
         if args.bus not in LIVE_BUSES:
             raise ConfigError(f"a running bus is {' or '.join(LIVE_BUSES)}, not {args.bus}")
         if args.timeout is not None and not args.timeout > 0:
@@ -74,6 +84,7 @@ class Live:
         self.spec = BusSpec(args.bus, args.channel, port=args.port)
         self.channel = self.spec.where
         self.timeout = args.timeout
+        self.rejoin = rejoin
         self.say = say or (lambda text: print(text, file=sys.stderr, flush=True))
         self.lockstep = Lockstep(port=self.spec.port + 1)
         known = [(c.frame_id, c.is_extended) for c in db.codecs]
@@ -92,8 +103,10 @@ class Live:
         early: list[can.Message] = []  # frames before it is known whose clock to use
         try:
             while not stop():
-                if self.mode is None and self.follower.run is not None:
+                joinable = self.mode is None or (self.mode == "wall" and self.rejoin)
+                if joinable and self.follower.run is not None:
                     self._decide("run")
+                    early = []
                 if self.mode == "run":
                     for k, frames, foreign in self.follower.poll(0.05):
                         on_tick(k, [*frames, *foreign])
@@ -101,7 +114,8 @@ class Live:
                     if self.follower.over:
                         return
                 else:
-                    self.follower.poll(0.0)
+                    if self.mode is None or self.rejoin:
+                        self.follower.hear(0.0)
                     frame = self._recv()
                     if frame is not None:
                         heard = time.monotonic()
@@ -133,18 +147,17 @@ class Live:
         return self.mode == "run"
 
     def _decide(self, mode: str) -> None:
-        self.mode = mode
         if mode == "run":
             self.say(f"following the run on {self.lockstep}: on its own clock")
             self.bus.shutdown()
             self.bus = None
+            self.follower.forget_bus()  # what the bus carried before the run is not of it
         else:
             self.say(f"no lockstep run on {self.lockstep}: counting by the wall clock")
-            self.follower.close()
+        self.mode = mode
 
     def close(self) -> None:
-        if self.mode != "wall":
-            self.follower.close()
+        self.follower.close()
         if self.bus is not None:
             self.bus.shutdown()
             self.bus = None

@@ -23,6 +23,7 @@ COPY ecus ecus
 COPY faults faults
 COPY plant plant
 COPY scenarios scenarios
+COPY studies studies
 # The README's install on a bare machine, as written there: install, then a one-second
 # check run that builds the plant FMU from its C sources and learns the bus monitor's
 # thresholds, both into the cache copied below.

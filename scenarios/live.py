@@ -58,7 +58,7 @@ def add_dump_command(sub: argparse._SubParsersAction) -> None:
 
 def _dump(args: argparse.Namespace) -> int:
     db = load_file(args.dbc)
-    live = Live(args, db)
+    live = Live(args, db, rejoin=args.log is None)  # a trace keeps the clock it began on
     trace = TraceFile(args.log) if args.log is not None else None
     seen, keep = [0], False
 
@@ -173,15 +173,18 @@ def _monitor(args: argparse.Namespace) -> int:
     db = load_file(args.dbc or scenario.dbc)
     thresholds = rate_thresholds(scenario)
     live = Live(args, db)
-    state: dict = {}
+    state: dict = {"before": 0}
 
     def monitor() -> Feed:
-        """The monitor, made once the clock is known: no slack on the run's own."""
-        if "feed" not in state:
+        """The monitor, made once the clock is known, and made anew when a run starts on
+        a bus it watched by the wall clock: no slack on the run's own clock."""
+        if state.get("virtual") != live.virtual:
+            state["before"] += len(state["monitor"].alarms) if "monitor" in state else 0
             tolerance = 0.0 if live.virtual else args.tolerance
             state["monitor"] = BusMonitor(db, thresholds, tolerance=tolerance)
             state["feed"] = Feed([state["monitor"]], db, scenario.dt)
             state["start"], state["shown"] = time.monotonic(), 0
+            state["virtual"] = live.virtual
         return state["feed"]
 
     def show() -> None:
@@ -206,6 +209,6 @@ def _monitor(args: argparse.Namespace) -> int:
     begun = time.monotonic()
     with contextlib.suppress(KeyboardInterrupt):
         live.run(on_tick, on_frame, stop=over)
-    alarms = state["monitor"].alarms if "monitor" in state else []
-    print(f"{len(alarms)} alarm(s)")
+    alarms = len(state["monitor"].alarms) if "monitor" in state else 0
+    print(f"{state['before'] + alarms} alarm(s)")
     return 0

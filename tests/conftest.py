@@ -1,8 +1,33 @@
-"""Shared fixtures: the plant FMU is built once per test session (through the cache)."""
+"""Shared fixtures: the plant FMU is built once per test session (through the cache). The
+tests marked ``vcan`` run in the test guest where this machine has no vcan0 (tests/guest/),
+beside the others; those marked ``docker`` run last, once the guest is done, since the
+compose run keeps real time on a machine that is not busy with the guest."""
 
 import pytest
+from guest.plugin import GuestPlugin
 
 from plant.build import fmu_path
+
+
+def pytest_configure(config):
+    config.pluginmanager.register(GuestPlugin(), "rbs-guest")
+
+
+def pytest_collection_modifyitems(items):
+    items.sort(key=lambda item: item.get_closest_marker("docker") is not None)
+
+
+def pytest_terminal_summary(terminalreporter):
+    """What tests recorded with ``record_property`` (times, factors), at the end."""
+    recorded = [
+        (report.nodeid, key, value)
+        for report in terminalreporter.getreports("passed")
+        for key, value in report.user_properties
+    ]
+    if recorded:
+        terminalreporter.section("recorded")
+        for nodeid, key, value in recorded:
+            terminalreporter.line(f"{nodeid}: {key}: {value}")
 
 
 @pytest.fixture(scope="session")

@@ -7,9 +7,9 @@ import json
 import os
 import re
 import shlex
-import shutil
 import subprocess
 import time
+import tomllib
 from collections import Counter
 from pathlib import Path
 
@@ -17,6 +17,7 @@ import can
 import pyarrow.parquet as pq
 import pytest
 import yaml
+from engine import compose_tool
 from support import rbs_cmd
 
 from scenarios.nominal import rate_thresholds
@@ -35,18 +36,6 @@ ONSET = 10.0
 SETTINGS = {"RBS_DURATION": "30", "RBS_FAULTS": f"F9:onset={ONSET:g}", "RBS_REALTIME": "2"}
 
 
-def compose_tool() -> list[str] | None:
-    """docker-compose (v1, Debian's package) or the docker compose plugin, if installed:
-    both check a compose file without a Docker engine."""
-    if shutil.which("docker-compose"):
-        return ["docker-compose"]
-    if shutil.which("docker"):
-        version = subprocess.run(["docker", "compose", "version"], capture_output=True)
-        if version.returncode == 0:
-            return ["docker", "compose"]
-    return None
-
-
 @pytest.mark.skipif(compose_tool() is None, reason="no docker-compose or docker compose here")
 @pytest.mark.parametrize("files", [[COMPOSE], [COMPOSE, VCAN]], ids=["udp_multicast", "vcan"])
 def test_compose_files_validate(files):
@@ -62,6 +51,15 @@ def test_compose_files_validate(files):
         granted = {name for name, s in services.items() if s.get("cap_add")}
         assert granted == {"vcan"} and services["vcan"]["cap_add"] == ["NET_ADMIN"]
         assert all(s["network_mode"] == "host" for s in services.values())
+
+
+def test_the_image_copies_every_package_the_project_installs():
+    """docker/Dockerfile copies the sources folder by folder: a package it misses would
+    fail the image's pip install (or, worse, a later import)."""
+    packages = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    tops = {name.split(".")[0] for name in packages["packages"]}
+    copied = set(re.findall(r"^COPY (\w+) \1$", (ROOT / "docker" / "Dockerfile").read_text(), re.M))
+    assert tops <= copied, sorted(tops - copied)
 
 
 def interpolate(text: str, env: dict[str, str]) -> str:

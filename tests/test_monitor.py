@@ -2,13 +2,17 @@
 timeouts; silent on nominal runs, alarming on the network faults."""
 
 import json
+import subprocess
+import time
 
+import can
 import pytest
-from support import vehicle_db
+from support import beside_live_run, rbs_cmd, vehicle_db
 
+from cosim.bus import DEFAULT_CHANNEL
 from diagnosis.online.monitor import BusMonitor
 from scenarios.nominal import rate_thresholds
-from scenarios.run import run
+from scenarios.run import free_port, run
 from scenarios.scenario import load_scenario
 
 pytestmark = pytest.mark.slow  # each runs the testbed
@@ -69,8 +73,6 @@ def test_network_faults_are_detected_soon_after_onset(
 
 
 def test_rbs_monitor_on_a_live_bus_prints_alarms_as_they_happen(tmp_path):
-    from support import beside_live_run
-
     out = beside_live_run(
         ["profile2", "--duration", "8", "--realtime", "1", "--fault", "F12:onset=3"],
         ["monitor", "--duration", "12"],
@@ -89,12 +91,6 @@ def test_rbs_monitor_on_a_live_bus_prints_alarms_as_they_happen(tmp_path):
 def test_a_run_behind_its_pace_raises_no_false_alarm_and_says_so(tmp_path):
     """At a pace no machine keeps, the live monitor follows the run's own clock: nothing
     before the fault, the fault's message first, and the scheduler says it is behind."""
-    import subprocess
-
-    from support import rbs_cmd
-
-    from scenarios.run import free_port
-
     port = str(free_port())
     monitor = subprocess.Popen(
         rbs_cmd("monitor", "--port", port, "--timeout", "120"),
@@ -132,4 +128,36 @@ def test_a_run_behind_its_pace_raises_no_false_alarm_and_says_so(tmp_path):
     assert "on its own clock" in err
     alarms = [line.split() for line in out.splitlines() if " s " in line]
     assert alarms and all(float(a[0]) >= 10.0 for a in alarms), alarms[:3]
+    assert alarms[0][3].startswith("EngineParam_ECU")
+
+
+def test_a_monitor_counting_by_the_wall_clock_follows_a_run_that_starts_later(tmp_path):
+    """Frames of another sender first (no run: the wall clock), then a run on the same bus:
+    the monitor takes the run's own clock from its start, and raises nothing before its
+    fault."""
+    port = free_port()
+    monitor = subprocess.Popen(
+        rbs_cmd("monitor", "--port", str(port), "--timeout", "60"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    with can.Bus(
+        interface="udp_multicast", channel=DEFAULT_CHANNEL["udp_multicast"], port=port
+    ) as other:
+        for _ in range(30):  # 1.5 s of a foreign ID: more than the monitor waits to decide
+            other.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
+            time.sleep(0.05)
+    time.sleep(0.5)
+    run = subprocess.run(
+        rbs_cmd("run", "profile1", "--duration", "8", "--bus", "udp_multicast", "--port",
+                str(port), "--fault", "F9:onset=4", "--out", str(tmp_path)),
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    out, err = monitor.communicate(timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert monitor.returncode == 0, err
+    assert "counting by the wall clock" in err and "on its own clock" in err, err
+    alarms = [line.split() for line in out.splitlines() if " s " in line]
+    assert alarms and all(float(a[0]) >= 4.0 for a in alarms), alarms[:3]
     assert alarms[0][3].startswith("EngineParam_ECU")
