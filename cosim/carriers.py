@@ -9,13 +9,18 @@ a frame is never lost into the next tick, and a frame that no participant of the
 
 from __future__ import annotations
 
+import socket
 from collections import Counter, deque
 from collections.abc import Collection, Sequence
 
 import can
 
 from cosim import wire
+from cosim.channel import widen
 from cosim.errors import SimulationError
+
+#: Ticks a follower keeps a frame no TICK has claimed before it takes it as foreign.
+UNCLAIMED = 1000
 
 #: One participant's frames of a tick: (sender, frames, their bytes in a TICK).
 Section = tuple[int, int, bytes]
@@ -59,7 +64,12 @@ class OnBus:
     """The frames on a CAN bus of their own, their digests in the TICKs. ``known``: the (ID,
     extended) pairs of the run's DBC; a frame of another ID is foreign (kept apart, never a
     node's input), one of a known ID that no TICK announced is a second sender and stops
-    the run. ``hears``: the pairs ``bus`` was opened to pass (its filters), if not all."""
+    the run. ``hears``: the pairs ``bus`` was opened to pass (its filters), if not all.
+
+    A participant of the lockstep is never more than a tick behind the others, so a frame
+    waiting since before its last tick that no TICK claimed is surely a stray. A follower
+    (``follower``) may lag the run by many ticks: it keeps the frames of the ticks ahead,
+    and gives one that no TICK claimed for `UNCLAIMED` ticks as foreign, never stopping."""
 
     carried = False
 
@@ -69,8 +79,12 @@ class OnBus:
         known: Collection[tuple[int, bool]],
         channel: str,
         hears: Collection[tuple[int, bool]] | None = None,
+        follower: bool = False,
     ):
         self.bus = bus
+        self.follower = follower
+        if isinstance(getattr(bus, "socket", None), socket.socket):
+            widen(bus.socket)  # a follower late by many ticks: their frames kept
         self.known = _words(known)
         self.hears = self.known if hears is None else _words(hears)
         self.channel = channel
@@ -130,7 +144,11 @@ class OnBus:
         found = self._match(self._expected(sections))
         assert found is not None, "take() before ready()"
         taken, rest = found
-        stray = next((e for e in rest if e[2] < self.taken), None)
+        if self.follower:
+            old = [e for e in rest if e[2] < self.taken - UNCLAIMED]
+            self.foreign += [e[0] for e in old]
+            rest = [e for e in rest if e[2] >= self.taken - UNCLAIMED]
+        stray = None if self.follower else next((e for e in rest if e[2] < self.taken), None)
         if stray is not None:
             raise SimulationError(
                 f"a frame on {self.channel} that no node of this run sent (ID 0x"

@@ -110,20 +110,26 @@ class Link:
         self.sock.close()
 
 
+def widen(sock: socket.socket) -> None:
+    """Gives ``sock`` a receive buffer of `BUFFER` bytes (beyond the system's cap where
+    this process may), so that a reader late by many ticks loses nothing."""
+    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if option is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, option, BUFFER)
+            return
+        except OSError:
+            continue
+
+
 def _open(listen: tuple[str, int], loopback: bool) -> socket.socket:
     group, port = listen
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     if hasattr(socket, "SO_REUSEPORT"):
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
-    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
-        if option is None:
-            continue
-        try:
-            sock.setsockopt(socket.SOL_SOCKET, option, BUFFER)
-            break
-        except OSError:
-            continue
+    widen(sock)
     sock.bind((group, port))  # this group's datagrams only, not the port's
     joined = 0
     for iface in (LOOPBACK, "0.0.0.0"):  # heard whether the run sends on lo or not

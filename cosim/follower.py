@@ -29,7 +29,9 @@ class Follower:
 
     def __init__(self, where: Lockstep, bus: can.BusABC | None = None, known=()):
         self.link = Link(where, where.down, None)
-        self.carrier = Inline() if bus is None else OnBus(bus, known, str(bus.channel_info))
+        self.carrier = (
+            Inline() if bus is None else OnBus(bus, known, str(bus.channel_info), follower=True)
+        )
         self.run: int | None = None
         self.ticks: dict[int, wire.Datagram] = {}
         self.ended = False

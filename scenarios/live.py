@@ -105,7 +105,8 @@ def add_monitor_command(sub: argparse._SubParsersAction) -> None:
         "or slow the run goes against the wall clock, so a run that falls behind its pace "
         "raises no alarm, and the monitor stops when the run ends. On a bus with no lockstep "
         "(a real vehicle, a replay) it counts by the wall clock times --speed, with "
-        "--tolerance slack on the thresholds.",
+        "--tolerance slack on the thresholds, until a run of the testbed starts there: "
+        "then on the run's clock.",
     )
     _trace_arguments(p)
     add_live_bus_arguments(p)
