@@ -38,7 +38,8 @@ RUN apt-get update \
     && useradd --uid 1000 --user-group --create-home rbs \
     && install -d -o rbs -g rbs /srv/rbs /srv/rbs/runs
 COPY --from=build /opt/rbs/.venv /opt/rbs/.venv
-COPY --from=build /opt/rbs/cache /opt/rbs/cache
+# the nodes run as rbs: what the cache lacks (another scenario's thresholds) they add
+COPY --from=build --chown=rbs:rbs /opt/rbs/cache /opt/rbs/cache
 COPY dbc /srv/rbs/dbc
 COPY docker/setup-vcan.sh /usr/local/bin/setup-vcan
 ENV PATH=/opt/rbs/.venv/bin:$PATH \

@@ -91,19 +91,27 @@ def _read_json(path: Path):
         return None
 
 
+def rates_path(scenario: Scenario, bitrate: int | None = DEFAULT_BITRATE) -> Path:
+    """The cache entry of :func:`rate_thresholds`: keyed by the learning run, not by the
+    scenario's own length, so that a 30 s run and a whole cycle share their thresholds."""
+    nominal = scenario.replace(faults=[], duration=LEARN_SECONDS)
+    return _path("monitor", "rates", key(nominal, "rates", bitrate), ".json")
+
+
 def rate_thresholds(
     scenario: Scenario, bitrate: int | None = DEFAULT_BITRATE
 ) -> dict[str, tuple[int, int]]:
     """Th_low and Th_high of the message-rate test for a scenario's bus (its DBC, tick and
     bit rate, None for the ideal bus), learned from a nominal run of that scenario without
     faults on an in-process bus."""
-    path = _path("monitor", "rates", key(scenario, "rates", LEARN_SECONDS, bitrate), ".json")
+    nominal = scenario.replace(faults=[], duration=LEARN_SECONDS)
+    path = rates_path(scenario, bitrate)
     found = _read_json(path)
     if isinstance(found, dict):
         return {k: tuple(v) for k, v in found.items()}
     learner = BusMonitor(load_file(scenario.dbc))
     run(
-        scenario.replace(faults=[], duration=LEARN_SECONDS),
+        nominal,
         bus=BusSpec(bitrate=bitrate),
         observers=[learner],
     )

@@ -194,11 +194,21 @@ def test_a_broken_cached_entry_is_made_anew(tmp_path):
 
     scenario = load_scenario("profile1").replace(duration=2.0)
     good = nominal.rate_thresholds(scenario)
-    key = nominal.key(scenario, "rates", nominal.LEARN_SECONDS, 500_000)
-    path = nominal.cache_dir() / "monitor" / f"rates-{key}.json"
+    path = nominal.rates_path(scenario)
     path.write_text("{not json")
     assert nominal.rate_thresholds(scenario) == good
     assert json.loads(path.read_text())
+
+
+def test_the_rate_thresholds_of_a_scenario_do_not_depend_on_its_length():
+    """The image learns them in a 1 s run; the monitor of a 30 s or a whole run uses them."""
+    from scenarios import nominal
+
+    scenario = load_scenario("profile1")
+    paths = {nominal.rates_path(scenario.replace(duration=d)) for d in (1.0, 30.0, 600.0)}
+    assert len(paths) == 1
+    assert nominal.rates_path(scenario.replace(grade=0.01)) not in paths
+    assert nominal.rates_path(scenario, bitrate=None) not in paths
 
 
 @pytest.mark.slow

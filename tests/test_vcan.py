@@ -255,12 +255,13 @@ def live_run(tmp_path_factory):
         monitor = Tool("monitor", rbs("monitor", "--bus", "socketcan", "--scenario", SCENARIO),
                        folder)  # fmt: skip
         tools.append(monitor)
-        run = Tool("run", run_args(folder / "run", "--bus", "socketcan", "--realtime",
-                                   f"{PACE:g}", "--wait", str(STARTUP)), folder)  # fmt: skip
         listening = lambda: monitor.says("waiting for a run")  # noqa: E731
         wait_for("rbs monitor on the bus", listening, STARTUP, tools=tools)
         early = [f for f in candump_frames(tools[0].out) if f[1] in DBC_IDS]
-        assert not early, "the run started before rbs monitor was on the bus"
+        assert not early, "a run was on vcan0 before this one started"
+        # started only now: the run waits for its own nodes, never for the tools beside it
+        run = Tool("run", run_args(folder / "run", "--bus", "socketcan", "--realtime",
+                                   f"{PACE:g}", "--wait", str(STARTUP)), folder)  # fmt: skip
 
         def ticking(n: int):
             return lambda: sum(i == CLOCK.frame_id for _, i, _ in candump_frames(tools[0].out)) >= n
