@@ -17,25 +17,52 @@ signal is a chi-square sum of 51 terms wherever the vehicle is, and one threshol
 T_i is learned from nominal data only: ``MARGIN`` times the largest S_i over noisy nominal
 patterns (``scenarios.nominal`` makes the references and default thresholds). The online
 test on the bus is `diagnosis.online.residual_node`.
+
+Beside it, not in the paper's eq. (26) but the first of the tests its Section III.B names
+(the cumulative sum test, its ref. [42]: Page, 1954), a sequential bias test: a two-sided
+CUSUM on each signal's residual in noise units, z_ij = r_ij / s'_ij,
+
+    G+_ik = max(0, G+_i,k-1 + z_ik - k),   G-_ik = max(0, G-_i,k-1 - z_ik - k),
+
+with an alarm when max(G+, G-) passes the signal's threshold H_i. A bias of b noise
+deviations adds b - k a sample, so it is found about H / (b - k) samples after it starts,
+where eq. (26) needs the bias to lift a sum of 51 squares past its noise. The reference
+drift k is half of the smallest bias worth finding: a sensor that reads x (1 + delta) has
+a residual of delta / sigma noise deviations (sigma = 7.7 %, the noise's share of the
+signal), so k = ``DELTA`` / (2 sigma), 0.32 for half the paper's severity. The noise scale
+s' is floored at ``CUSUM_FLOOR`` of the signal's range, far below eq. (26)'s ``FLOOR``: the
+noise is proportional to the signal, so a small signal has a small noise, and a 10 % bias
+of a battery current of a few amperes at idle is as many noise deviations as at full load.
+H_i is learned from the same nominal patterns as T_i: ``CUSUM_MARGIN`` times the largest
+max(G+, G-) there, plus one. (The largest of a CUSUM over a run has an exponential tail, so
+its margin is wider than eq. (26)'s.)
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from cosim.measurement import NOISE_VARIANCE
+from cosim.measurement import NOISE_SCALE, NOISE_VARIANCE
 
 WINDOW = 50  # L of eq. (26): the sum runs over L + 1 samples
 FLOOR = 0.01  # the noise scale's floor, a share of the signal's largest |reference|
 MARGIN = 1.25  # the threshold over the largest nominal S
+#: The CUSUM: the relative bias its drift is half of (half the paper's severity, the smallest
+#: worth detecting), the floor of its noise scale (a share of the signal's largest
+#: |reference|), and its threshold over the largest nominal max(G+, G-).
+DELTA = 0.05
+CUSUM_FLOOR = 0.001
+CUSUM_MARGIN = 1.75
 
 
-def noise_variance(ref: np.ndarray, axis: int = 0) -> np.ndarray:
+def noise_variance(ref: np.ndarray, axis: int = 0, floor: float = FLOOR) -> np.ndarray:
     """s_ij^2: the sensor noise's variance at each reference value, the scale floored at
-    ``FLOOR`` of the signal's largest |reference| along the time ``axis``."""
+    ``floor`` of the signal's largest |reference| along the time ``axis``."""
     ref = np.asarray(ref)
     top = np.maximum(ref.max(axis=axis, keepdims=True), -ref.min(axis=axis, keepdims=True))
-    floor = np.maximum(FLOOR * top, 1e-9)
+    floor = np.maximum(floor * top, 1e-9)
     v = np.square(ref, dtype=np.result_type(ref.dtype, np.float32))  # in place from here
     v *= NOISE_VARIANCE
     v += floor * floor
@@ -76,3 +103,77 @@ def first_exceedance(s: np.ndarray, thresholds: np.ndarray, start: int = 0) -> n
     over = s[start:] > thresholds
     first = np.argmax(over, axis=0) + start
     return np.where(over.any(axis=0), first, -1)
+
+
+def drift(delta: float = DELTA) -> float:
+    """k: half of a relative bias ``delta`` in noise standard deviations."""
+    return delta / (2.0 * NOISE_SCALE)
+
+
+def cusum_scale(ref: np.ndarray, floor: float = CUSUM_FLOOR) -> np.ndarray:
+    """s': the CUSUM's noise scale of every sample and signal of a reference (samples x
+    signals), floored at ``floor`` of each signal's largest |reference|."""
+    return np.sqrt(noise_variance(np.asarray(ref, np.float64), floor=floor))
+
+
+def lindley(x: np.ndarray) -> np.ndarray:
+    """G_k = max(0, G_k-1 + x_k) from G = 0, along axis 0: the cumulative sum less its
+    lowest value so far (at most 0)."""
+    c = np.cumsum(x, axis=0, dtype=np.float64)
+    low = np.minimum.accumulate(c, axis=0)
+    return c - np.minimum(low, 0.0)
+
+
+def cusum(
+    residuals: np.ndarray, ref: np.ndarray, delta: float = DELTA, floor: float = CUSUM_FLOOR
+) -> np.ndarray:
+    """max(G+, G-) for every sample and signal of a run's residuals (samples x signals)."""
+    n = min(len(residuals), len(ref))
+    z = residuals[:n] / cusum_scale(ref, floor)[:n]
+    k = drift(delta)
+    return np.maximum(lindley(z - k), lindley(-z - k))
+
+
+def learn_cusum(
+    ref: np.ndarray, nominal: list[np.ndarray], margin: float = CUSUM_MARGIN
+) -> np.ndarray:
+    """H_i: ``margin`` times the largest max(G+, G-) of signal i over nominal patterns (their
+    signals), plus one."""
+    peak = np.max([cusum(x[: len(ref)] - ref, ref).max(axis=0) for x in nominal], axis=0)
+    return margin * peak + 1.0
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """A residual test's thresholds per signal: T_i of eq. (26) and H_i of the CUSUM."""
+
+    sums: np.ndarray
+    cusum: np.ndarray
+
+    def to_json(self) -> dict:
+        return {"sums": self.sums.tolist(), "cusum": self.cusum.tolist()}
+
+    @classmethod
+    def from_json(cls, d) -> Thresholds:
+        return cls(np.asarray(d["sums"], float), np.asarray(d["cusum"], float))
+
+
+def learn_both(ref: np.ndarray, nominal: list[np.ndarray]) -> Thresholds:
+    """Both tests' thresholds from the same nominal patterns."""
+    return Thresholds(learn(ref, nominal), learn_cusum(ref, nominal))
+
+
+class Cusum:
+    """The CUSUM one sample at a time, as on the bus: `step` takes a sample's residuals in
+    noise units (z) and returns max(G+, G-) of every signal, the values `cusum` finds over a
+    whole run."""
+
+    def __init__(self, signals: int, delta: float = DELTA):
+        self.k = drift(delta)
+        self.up = np.zeros(signals)
+        self.down = np.zeros(signals)
+
+    def step(self, z: np.ndarray) -> np.ndarray:
+        self.up = np.maximum(self.up + (z - self.k), 0.0)
+        self.down = np.maximum(self.down + (-z - self.k), 0.0)
+        return np.maximum(self.up, self.down)

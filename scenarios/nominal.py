@@ -1,6 +1,6 @@
 """What the bus monitor compares with, made by running a scenario without faults, and cached:
 the message rates of a nominal run (Th_low, Th_high), the nominal reference of the residual
-test, and the residual thresholds learned from noise copies of that reference (or from
+test, and the residual tests' thresholds learned from noise copies of that reference (or from
 nominal runs with the noise in the loop).
 
 Every cache entry is keyed by what made it: the code that runs the testbed (the Python
@@ -26,7 +26,16 @@ from cosim.paths import cache_dir
 from cosim.runfolder import sha256
 from cosim.timedbus import DEFAULT_BITRATE
 from diagnosis.online.monitor import BusMonitor
-from diagnosis.residuals import FLOOR, MARGIN, WINDOW, learn
+from diagnosis.residuals import (
+    CUSUM_FLOOR,
+    CUSUM_MARGIN,
+    DELTA,
+    FLOOR,
+    MARGIN,
+    WINDOW,
+    Thresholds,
+    learn_both,
+)
 from plant.build import fmu_path
 from scenarios.run import run
 from scenarios.scenario import Scenario
@@ -129,18 +138,19 @@ def reference(scenario: Scenario) -> np.ndarray:
     return result.signals
 
 
-def residual_thresholds(scenario: Scenario, copies: bool = True) -> np.ndarray:
-    """The T_i of a scenario's residual test, learned from nominal patterns of the kind the
-    test will see: with ``copies``, noise copies of the reference (the data set's patterns,
-    ``LEARN_COPIES`` of them); else nominal runs of the scenario as it is, with the sensor
-    noise in the loop if it has any (``LEARN_RUNS`` seeds), or the reference itself if not."""
+def residual_thresholds(scenario: Scenario, copies: bool = True) -> Thresholds:
+    """The thresholds of a scenario's residual tests (T_i of eq. 26, H_i of the CUSUM),
+    learned from nominal patterns of the kind the tests will see: with ``copies``, noise
+    copies of the reference (the data set's patterns, ``LEARN_COPIES`` of them); else nominal
+    runs of the scenario as it is, with the sensor noise in the loop if it has any
+    (``LEARN_RUNS`` seeds), or the reference itself if not."""
     kind = "copies" if copies else ("loop" if scenario.noise else "clean")
-    spec = (WINDOW, FLOOR, MARGIN, kind, LEARN_SEED)
+    spec = (WINDOW, FLOOR, MARGIN, DELTA, CUSUM_FLOOR, CUSUM_MARGIN, kind, LEARN_SEED)
     spec += (LEARN_COPIES,) if kind == "copies" else (LEARN_RUNS,) if kind == "loop" else ()
     path = _path("residuals", "thresholds", key(scenario, "thresholds", *spec), ".json")
     found = _read_json(path)
-    if isinstance(found, list):
-        return np.array(found)
+    if isinstance(found, dict):
+        return Thresholds.from_json(found)
     ref = reference(scenario)
     if kind == "copies":
         rng = np.random.default_rng(LEARN_SEED)
@@ -151,7 +161,7 @@ def residual_thresholds(scenario: Scenario, copies: bool = True) -> np.ndarray:
         ]
     else:
         nominal = [ref]
-    found = learn(ref, nominal)
+    found = learn_both(ref, nominal)
     with atomic_write(path) as f:
-        json.dump(found.tolist(), f)
+        json.dump(found.to_json(), f)
     return found

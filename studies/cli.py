@@ -8,14 +8,9 @@ import sys
 import time
 from pathlib import Path
 
-from tqdm import tqdm
-
 from cosim.errors import ConfigError
-from diagnosis.features import layout_of
-from studies.apply import apply_model, save_model
 from studies.dataset import load_dataset
 from studies.matrix_cli import add_matrix_arguments, run_matrix_command
-from studies.report import pick, table4_study, transfer_study
 
 
 def add_diagnose_command(sub: argparse._SubParsersAction) -> None:
@@ -59,6 +54,9 @@ def add_diagnose_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _diagnose(args: argparse.Namespace) -> int:
+    from studies.apply import apply_model, save_model
+    from studies.report import transfer_study
+
     if args.model:
         if not args.dataset:
             raise ConfigError("--model: name the run folders to diagnose")
@@ -99,6 +97,11 @@ def _load(path: Path):
 
 
 def table4_text(ds, out: Path, methods=None, seed: int = 0) -> str:
+    from tqdm import tqdm
+
+    from diagnosis.features import layout_of
+    from studies.report import pick, table4_study
+
     n = len(pick(methods, layout_of(ds))) * 10
     bar = tqdm(total=n, unit="fit", disable=not sys.stderr.isatty(), desc="5x2cv")
     try:

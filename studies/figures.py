@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.files import save_figure
-from diagnosis.residuals import statistic
+from diagnosis.residuals import Thresholds, cusum, statistic
 from studies.dataset import Dataset
 
 
@@ -38,7 +38,7 @@ def _over_time(ax, limit: float, limit_label: str, onset: float, fault: str, yla
     ax.set(xlabel="time (s)", ylabel=ylabel, title=title)
 
 
-def figures(ds: Dataset, thresholds: dict[str, np.ndarray], out: Path) -> list[Path]:
+def figures(ds: Dataset, thresholds: dict[str, Thresholds], out: Path) -> list[Path]:
     """Draws whichever of the three figures the data set has the patterns for."""
     out.mkdir(parents=True, exist_ok=True)
     nominal, f9, f2, f12 = (_pattern(ds, n) for n in (0, 9, 2, 12))
@@ -78,28 +78,27 @@ def _fig13(ds: Dataset, nominal: int, f9: int | None, path: Path) -> Path:
     return save_figure(fig, path)
 
 
-def _fig14(ds: Dataset, f2: int, thresholds: dict[str, np.ndarray], path: Path) -> Path:
-    """The windowed residual of the battery current under F2, with its threshold."""
+def _fig14(ds: Dataset, f2: int, thresholds: dict[str, Thresholds], path: Path) -> Path:
+    """The windowed residual of the battery current under F2 with its threshold (eq. 26),
+    and the CUSUM beside it with its own."""
     import matplotlib.pyplot as plt
 
     name = "Battery_Current"
     j = ds.signals.index(name)
     profile = ds.profiles[ds.profile[f2]]
-    s = statistic(ds.X[f2].T, ds.reference[ds.profile[f2]])[:, j]
-    fig, ax = plt.subplots(figsize=(8, 4))
-    ax.semilogy(
-        np.arange(len(s)) * ds.period, np.maximum(s, 1e-3), lw=0.7, label=f"S of {name} (S7)"
+    ref, r = ds.reference[ds.profile[f2]], ds.X[f2].T
+    th = thresholds[profile]
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    panels = (
+        (statistic(r, ref)[:, j], th.sums[j], "S", "windowed sum of squared residuals"),
+        (cusum(r, ref)[:, j], th.cusum[j], "G", "CUSUM max(G+, G-)"),
     )
-    _over_time(
-        ax,
-        thresholds[profile][j],
-        "threshold",
-        _onset(ds, f2),
-        "F2",
-        "windowed sum of squared residuals",
-        f"Residual test under F2, {profile} (cf. Fig. 14)",
-    )
-    ax.legend(loc="lower right")
+    t = np.arange(len(ref)) * ds.period
+    for ax, (v, limit, symbol, ylabel) in zip(axes, panels, strict=True):
+        ax.semilogy(t[: len(v)], np.maximum(v, 1e-3), lw=0.7, label=f"{symbol} of {name} (S7)")
+        _over_time(ax, limit, "threshold", _onset(ds, f2), "F2", ylabel, "")
+        ax.legend(loc="lower right")
+    axes[0].set(xlabel="", title=f"Residual tests under F2, {profile} (cf. Fig. 14)")
     return save_figure(fig, path)
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -93,14 +94,18 @@ def plan(
     twice = next((s for i, s in enumerate(specs) if s in specs[:i]), None)
     if twice is not None:
         raise ConfigError(f"--faults: {twice} is given twice (it would be the same case)")
-    cases = []
+    cases, refused = [], []
     for profile in profiles:
         scenario = load_scenario(profile)  # a bad profile fails here, naming it
         length = duration or scenario.duration
         for fault in [NOMINAL, *specs]:
             case = Case(profile, fault, duration, case_seed(profile, fault, seed))
-            _check_fires(case, length)
+            why = _why_not(case, length)
+            if why:
+                refused.append((case.name, why))
             cases.append(case)
+    if refused:
+        raise ConfigError(_refusal(refused, len(cases)))
     names = [c.name for c in cases]
     twice = next((n for i, n in enumerate(names) if n in names[:i]), None)
     if twice is not None:
@@ -119,19 +124,33 @@ def _fixed(cls) -> bool:
     return p.low == p.high
 
 
-def _check_fires(case: Case, length: float) -> None:
-    """A case's faults all start inside its run, and its plan builds (parameters in range)."""
+def _why_not(case: Case, length: float) -> str:
+    """Why a case cannot run ("" if it can): a fault that starts after its run ends, or a
+    plan that does not build (a parameter out of the plant's range)."""
     for spec in case.faults:
         script = make(spec)
         if script.onset >= length:
-            raise ConfigError(
-                f"case {case.name}: {script.name} starts at {script.onset:g} s, when its "
-                f"{length:g} s run has ended: it would never fire (give an --onset inside it)"
+            return (
+                f"{script.name} starts at {script.onset:g} s, when the {length:g} s run has "
+                "ended: it would never fire (give an --onset inside it)"
             )
     try:
         build(case.scenario())
     except ConfigError as exc:
-        raise ConfigError(f"case {case.name}: {exc}") from None
+        return str(exc)
+    return ""
+
+
+def _refusal(refused: list[tuple[str, str]], total: int) -> str:
+    """Every case that cannot run, in one line, grouped by reason (a reason that differs only
+    in the fault's name is one)."""
+    if len(refused) == 1:
+        return f"case {refused[0][0]}: {refused[0][1]}"
+    groups: dict[str, list[str]] = {}
+    for name, why in refused:
+        groups.setdefault(re.sub(r"^F\d+ ", "the fault ", why), []).append(name)
+    parts = [f"{', '.join(names)}: {why}" for why, names in groups.items()]
+    return f"{len(refused)} of {total} cases cannot run: {'; '.join(parts)}"
 
 
 def _spec(spec: str, severity: float | None, onset: float | None) -> str:

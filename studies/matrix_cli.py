@@ -8,13 +8,8 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
-import pywt
-from tqdm import tqdm
-
 from cosim.errors import ConfigError
 from cosim.files import atomic_write
-from diagnosis.features import LEVEL, WAVELET
 from scenarios.nominal import residual_thresholds
 from scenarios.scenario import load_scenario
 from studies.dataset import ARRAYS, Dataset, load_dataset
@@ -135,6 +130,8 @@ def run_matrix_command(args: argparse.Namespace) -> int:
         f"{len(p.cases)} runs x {p.noise_copies} noise copies = {p.patterns} patterns "
         f"on {where} -> {args.out}{note}"
     )
+    from tqdm import tqdm  # after the plan: a plan refused costs no more than its checks
+
     bar = tqdm(total=len(p.cases), unit="run", disable=not sys.stderr.isatty())
 
     def progress(done: int, total: int) -> None:
@@ -162,6 +159,11 @@ def run_matrix_command(args: argparse.Namespace) -> int:
 
 def sizes_text(ds: Dataset) -> str:
     """The data set's size, as the paper gives it, against its reductions."""
+    import numpy as np
+    import pywt
+
+    from diagnosis.features import LEVEL, WAVELET
+
     i, j, k = ds.X.shape
     disk = sum(f.stat().st_size for f in (ds.path / ARRAYS).rglob("*") if f.is_file())
     details = len(pywt.wavedec(np.zeros(k), WAVELET, level=LEVEL)[1])

@@ -1,9 +1,12 @@
-"""The bus monitor scored against the fault ledger: per fault, how many patterns it detects
-and how soon after the onset; false alarms per hour where there is no fault.
+"""The bus monitor and the residual tests scored against the fault ledger: per fault, how
+many patterns each set of tests detects and how soon after the onset; false alarms per hour
+where there is no fault.
 
 An alarm is any test of the monitor: message rate, alive counter, timeout (raised on the bus
-of the pattern's run) and the residual test of eq. (26) (each time a signal's S passes its
-threshold, on the pattern's own signals, so on every noise copy anew)."""
+of the pattern's run), the residual test of eq. (26) and the CUSUM beside it (each time a
+signal's statistic passes its threshold, on the pattern's own signals, so on every noise
+copy anew). Three sets are scored: the paper's (eq. 26 and the bus monitor), the CUSUM with
+the bus monitor, and every test (the first alarm of either residual test or the bus)."""
 
 from __future__ import annotations
 
@@ -12,8 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from diagnosis.residuals import statistic
+from diagnosis.residuals import Thresholds, cusum, statistic
 from studies.dataset import Dataset
+
+#: The sets of tests scored, by the residual tests they hold (all hold the bus monitor's).
+SETS = {"eq26": ("residual",), "cusum": ("cusum",), "either": ("residual", "cusum")}
+HEADS = {"eq26": "eq. (26) + bus", "cusum": "CUSUM + bus", "either": "either + bus"}
+RESIDUAL_TESTS = ("residual", "cusum")
 
 
 @dataclass
@@ -23,53 +31,72 @@ class PatternScore:
     label: int
     copy: int
     onset: float | None
-    delay: float | None  # first alarm at or after the onset, s after it
-    first: str  # its test and signal or message
-    false_alarms: int  # alarms where there is no fault (before the onset, or nominal)
+    delay: dict  # by set: the first alarm at or after the onset, s after it (None: none)
+    first: dict  # by set: its test and signal or message
+    false_alarms: dict  # by set: alarms where there is no fault (before the onset, or nominal)
     clean_hours: float  # the time without fault the false alarms are counted over
 
 
-def residual_alarms(s: np.ndarray, thresholds: np.ndarray, period: float, names) -> list:
-    """(time, test, signal) each time a signal's S passes its threshold."""
+def residual_alarms(s: np.ndarray, thresholds: np.ndarray, period: float, names, test="residual"):
+    """(time, test, signal) each time a signal's statistic passes its threshold."""
     over = s > thresholds
     rising = over & ~np.vstack([np.zeros((1, over.shape[1]), bool), over[:-1]])
     k, j = np.nonzero(rising)
-    return [(round(k_ * period, 6), "residual", names[j_]) for k_, j_ in zip(k, j, strict=True)]
+    return [(round(float(k_) * period, 6), test, names[j_]) for k_, j_ in zip(k, j, strict=True)]
 
 
-def score_pattern(ds: Dataset, p: int, thresholds: np.ndarray) -> PatternScore:
+def pattern_alarms(ds: Dataset, p: int, thresholds: Thresholds) -> list[tuple]:
+    """Every alarm of a pattern, in time order: both residual tests and the bus monitor's."""
     ref = ds.reference[ds.profile[p]]
-    s = statistic(ds.X[p].T, ref)
-    alarms = residual_alarms(s, thresholds, ds.period, ds.signals)
+    r = ds.X[p].T
+    alarms = residual_alarms(statistic(r, ref), thresholds.sums, ds.period, ds.signals)
+    alarms += residual_alarms(cusum(r, ref), thresholds.cusum, ds.period, ds.signals, "cusum")
     alarms += [(a["time"], a["test"], a["message"]) for a in ds.alarms(p)]
-    alarms.sort()
-    duration = len(ref) * ds.period
-    onset = None
-    if ds.label[p]:
-        onset = min(f["onset"] for f in ds.ledger(p))
+    return sorted(alarms)
+
+
+def score_pattern(ds: Dataset, p: int, thresholds: Thresholds) -> PatternScore:
+    alarms = pattern_alarms(ds, p, thresholds)
+    duration = len(ds.reference[ds.profile[p]]) * ds.period
+    onset = min(f["onset"] for f in ds.ledger(p)) if ds.label[p] else None
     clean = duration if onset is None else min(onset, duration)
-    false = [a for a in alarms if onset is None or a[0] < onset - 1e-9]
-    hits = [a for a in alarms if onset is not None and a[0] >= onset - 1e-9]
+    delay, first, false = {}, {}, {}
+    for name, tests in SETS.items():
+        mine = [a for a in alarms if a[1] in tests or a[1] not in RESIDUAL_TESTS]
+        false[name] = sum(bool(onset is None or a[0] < onset - 1e-9) for a in mine)
+        hits = [a for a in mine if onset is not None and a[0] >= onset - 1e-9]
+        delay[name] = round(hits[0][0] - onset, 3) if hits else None
+        first[name] = f"{hits[0][1]} {hits[0][2]}" if hits else ""
     return PatternScore(
         p,
         ds.cases[ds.case[p]],
         int(ds.label[p]),
         int(ds.copy[p]),
         onset,
-        round(hits[0][0] - onset, 3) if hits else None,
-        f"{hits[0][1]} {hits[0][2]}" if hits else "",
-        len(false),
+        delay,
+        first,
+        false,
         clean / 3600.0,
     )
 
 
-def score(ds: Dataset, thresholds: Mapping[str, np.ndarray]) -> list[PatternScore]:
-    """Every pattern's score; ``thresholds`` of the residual test by profile name."""
+def score(ds: Dataset, thresholds: Mapping[str, Thresholds]) -> list[PatternScore]:
+    """Every pattern's score; ``thresholds`` of the residual tests by profile name."""
     return [score_pattern(ds, p, thresholds[ds.profiles[ds.profile[p]]]) for p in range(len(ds))]
 
 
+def _delays(group: list[PatternScore], name: str) -> dict:
+    delays = [s.delay[name] for s in group if s.delay[name] is not None]
+    return {
+        "detected": len(delays),
+        "delay_mean": round(float(np.mean(delays)), 2) if delays else None,
+        "delay_max": round(float(np.max(delays)), 2) if delays else None,
+    }
+
+
 def summary(scores: list[PatternScore]) -> dict:
-    """By fault: patterns, detected, delays (s after onset); and false alarms per hour."""
+    """By fault: patterns, and by set of tests detected and delays (s after onset); the
+    first alarm's tests; false alarms per hour of each set."""
     by_fault: dict[int, list[PatternScore]] = {}
     for s in scores:
         by_fault.setdefault(s.label, []).append(s)
@@ -77,41 +104,50 @@ def summary(scores: list[PatternScore]) -> dict:
     for label, group in sorted(by_fault.items()):
         if label == 0:
             continue
-        delays = [s.delay for s in group if s.delay is not None]
-        firsts = sorted({s.first.split()[0] for s in group if s.first})
-        faults[f"F{label}"] = {
-            "patterns": len(group),
-            "detected": len(delays),
-            "delay_mean": round(float(np.mean(delays)), 2) if delays else None,
-            "delay_max": round(float(np.max(delays)), 2) if delays else None,
-            "by": firsts,
+        firsts = sorted({s.first["either"].split()[0] for s in group if s.first["either"]})
+        faults[f"F{label}"] = {"patterns": len(group), "by": firsts} | {
+            name: _delays(group, name) for name in SETS
         }
-    false = sum(s.false_alarms for s in scores)
     hours = sum(s.clean_hours for s in scores)
     nominal = [s for s in scores if s.label == 0]
-    return {
-        "faults": faults,
-        "false_alarms": false,
-        "false_alarms_per_hour": round(false / hours, 3) if hours else 0.0,
-        "nominal_patterns_with_alarm": sum(s.false_alarms > 0 for s in nominal),
-        "nominal_patterns": len(nominal),
-    }
+    out = {"faults": faults, "clean_hours": round(hours, 3), "nominal_patterns": len(nominal)}
+    for name in SETS:
+        false = sum(s.false_alarms[name] for s in scores)
+        out[name] = {
+            "false_alarms": false,
+            "false_alarms_per_hour": round(false / hours, 3) if hours else 0.0,
+            "nominal_patterns_with_alarm": sum(s.false_alarms[name] > 0 for s in nominal),
+        }
+    return out
+
+
+def _cells(f: dict) -> str:
+    mean = "-" if f["delay_mean"] is None else f"{f['delay_mean']:.1f} s"
+    worst = "-" if f["delay_max"] is None else f"{f['delay_max']:.1f} s"
+    return f"{f['detected']:>4}/{f['patterns']:<3}{mean:>9}{worst:>9}"
 
 
 def table(summ: dict) -> str:
-    """The summary as text, with the paper's one detection figure beside ours."""
-    lines = [f"{'fault':<6}{'detected':>10}{'delay mean':>12}{'max':>8}  first alarm by"]
+    """The summary as text: each set of tests' detections and delays (mean, max), with the
+    paper's one detection figure beside ours."""
+    width = 26
+    head = f"{'':<6}" + "".join(f"{HEADS[n]:^{width}}" for n in SETS) + "  first alarm by"
+    sub = f"{'fault':<6}" + f"{'found':>8}{'mean':>9}{'max':>9}" * len(SETS)
+    lines = [head, sub]
     for name, f in summ["faults"].items():
-        mean = "-" if f["delay_mean"] is None else f"{f['delay_mean']:.1f} s"
-        worst = "-" if f["delay_max"] is None else f"{f['delay_max']:.1f} s"
+        cells = "".join(_cells(f[n] | {"patterns": f["patterns"]}) for n in SETS)
         paper = "   (paper: 4.3 s)" if name == "F2" else ""
+        lines.append(f"{name:<6}{cells}  {', '.join(f['by'])}{paper}")
+    delays = [f["either"]["delay_mean"] for f in summ["faults"].values()]
+    delays = [d for d in delays if d is not None]
+    if delays:
+        median = float(np.median(delays))
+        lines.append(f"median over the faults of the mean delay (either): {median:.2f} s")
+    for n in SETS:
+        s = summ[n]
         lines.append(
-            f"{name:<6}{f['detected']:>5}/{f['patterns']:<4}{mean:>12}{worst:>8}  "
-            f"{', '.join(f['by'])}{paper}"
+            f"false alarms, {HEADS[n]}: {s['false_alarms']} ({s['false_alarms_per_hour']:g} per "
+            f"hour in {summ['clean_hours']:.1f} h without fault); nominal patterns with an "
+            f"alarm: {s['nominal_patterns_with_alarm']}/{summ['nominal_patterns']}"
         )
-    lines.append(
-        f"false alarms: {summ['false_alarms']} ({summ['false_alarms_per_hour']:g} per hour "
-        f"without fault); nominal patterns with an alarm: "
-        f"{summ['nominal_patterns_with_alarm']}/{summ['nominal_patterns']}"
-    )
     return "\n".join(lines)

@@ -128,7 +128,7 @@ def test_bad_options_name_what_is_wrong():
 @pytest.mark.parametrize(
     "kw, message",
     [
-        ({"faults": ["F9"], "duration": 10.0}, "starts at 100 s, when its 10 s run has ended"),
+        ({"faults": ["F9"], "duration": 10.0}, "starts at 100 s, when the 10 s run has ended"),
         ({"faults": ["F9:onset=5", "F9:onset=5"]}, "given twice"),
         ({"faults": ["F14:onset=5,severity=-0.9"], "duration": 10.0}, "out of the plant's range"),
         ({"faults": ["F2:onset=1,severity=nan"], "duration": 10.0}, "must be a finite number"),
@@ -189,12 +189,11 @@ def test_rbs_matrix_scores_detection_and_draws_the_figures(tmp_path):
     )
     assert out.returncode == 0, out.stderr
     detection = json.loads((tmp_path / "detection.json").read_text())
-    assert {f: d["detected"] for f, d in detection["faults"].items()} == {
-        "F2": 2,
-        "F9": 2,
-        "F12": 2,
-    }
-    assert detection["nominal_patterns_with_alarm"] == 0
+    for tests in ("eq26", "cusum", "either"):
+        found = {f: d[tests]["detected"] for f, d in detection["faults"].items()}
+        assert found == {"F2": 2, "F9": 2, "F12": 2}, tests
+        assert detection[tests]["nominal_patterns_with_alarm"] == 0
+    assert "CUSUM + bus" in out.stdout
     assert "X: 8 x 25 x 401" in out.stdout
     for name in ("fig13_message_rate_histogram", "fig14_residual_F2", "fig15_message_rate_F12"):
         assert (tmp_path / "figures" / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -1,6 +1,7 @@
-"""The residual test of eq. (26): its window sums, its noise copies, thresholds learned from
-nominal data that stay silent on nominal data and catch a sensor bias, and the online monitor
-raising exactly the alarms the offline test finds in the same run."""
+"""The residual tests of eq. (26) and the CUSUM: window sums and Page's recursion, noise
+copies, thresholds learned from nominal data that stay silent on nominal data and catch a
+sensor bias, and the online monitor raising exactly the alarms the offline tests find in the
+same run."""
 
 import numpy as np
 import pytest
@@ -43,15 +44,34 @@ def test_nominal_noise_copies_pass_and_a_bias_fails(short):
     th = residual_thresholds(short)
     rng = np.random.default_rng(12345)  # other seeds than those the thresholds came from
     for _ in range(5):
-        s = R.statistic(noise_copy(ref, rng) - ref, ref)
-        assert (R.first_exceedance(s, th) < 0).all()
+        r = noise_copy(ref, rng) - ref
+        assert (R.first_exceedance(R.statistic(r, ref), th.sums) < 0).all()
+        assert (R.first_exceedance(R.cusum(r, ref), th.cusum) < 0).all()
     biased = ref.copy()
     j = NAMES.index("Vehicle_Speed")
     biased[400:, j] *= 1.1  # a 10 % sensor bias from 40 s
-    s = R.statistic(noise_copy(biased, rng) - ref, ref)
-    first = R.first_exceedance(s, th)
+    r = noise_copy(biased, rng) - ref
+    first = R.first_exceedance(R.statistic(r, ref), th.sums)
     assert 400 <= first[j] <= 600, first[j]  # within 20 s
     assert (np.delete(first, j) < 0).all()
+    sequential = R.first_exceedance(R.cusum(r, ref), th.cusum)
+    assert 400 <= sequential[j] <= 450, sequential[j]  # within 5 s
+    assert (np.delete(sequential, j) < 0).all()
+
+
+def test_the_cusum_is_pages_recursion_and_its_drift_half_the_bias():
+    rng = np.random.default_rng(3)
+    ref = 10.0 + rng.random((500, 2))
+    r = rng.standard_normal((500, 2)) * R.cusum_scale(ref)
+    online = R.Cusum(2)
+    steps = np.array([online.step(z) for z in r / R.cusum_scale(ref)])
+    assert R.cusum(r, ref) == pytest.approx(steps, abs=1e-9)
+    assert R.drift(0.05) == pytest.approx(0.05 / 2 / 0.006**0.5)
+    up, down = np.zeros(2), np.zeros(2)  # Page's two recursions, written out
+    for k, z in enumerate(r / R.cusum_scale(ref)):
+        up = np.maximum(0, up + z - R.drift())
+        down = np.maximum(0, down - z - R.drift())
+        assert np.maximum(up, down) == pytest.approx(steps[k])
 
 
 def test_the_online_monitor_raises_what_the_offline_test_finds(short):
@@ -59,9 +79,10 @@ def test_the_online_monitor_raises_what_the_offline_test_finds(short):
     scenario = short.replace(faults=["F7:onset=30"], noise=False, duration=60.0)
     monitor = ResidualMonitor(DB, ref, th)
     result = run(scenario, observers=[monitor])
-    offline = residual_alarms(
-        R.statistic(result.signals - ref[: len(result.signals)], ref), th, 0.1, NAMES
-    )
+    r = result.signals - ref[: len(result.signals)]
+    offline = residual_alarms(R.statistic(r, ref), th.sums, 0.1, NAMES)
+    offline += residual_alarms(R.cusum(r, ref), th.cusum, 0.1, NAMES, "cusum")
     online = [(a.time, a.test, a.message) for a in monitor.alarms]
-    assert online == offline and online
+    assert sorted(online) == sorted(offline) and online
+    assert {test for _, test, _ in online} == {"residual", "cusum"}
     assert all(t >= 30 for t, _, _ in online)

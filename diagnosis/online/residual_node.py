@@ -1,7 +1,8 @@
-"""The residual test of eq. (26)-(27) on the bus: a passive node that samples S1..S25 every
-0.1 s, compares them with the nominal reference and raises an alarm each time a signal's
-windowed sum of squared, noise-scaled residuals passes its threshold (`diagnosis.residuals`
-has the statistic and how thresholds are learned)."""
+"""The residual tests on the bus: a passive node that samples S1..S25 every 0.1 s, compares
+them with the nominal reference and raises an alarm each time a signal's statistic passes its
+threshold: the windowed sum of squared, noise-scaled residuals of eq. (26) (test "residual")
+and the two-sided CUSUM beside it (test "cusum"); `diagnosis.residuals` has both statistics
+and how their thresholds are learned."""
 
 from __future__ import annotations
 
@@ -11,30 +12,36 @@ from cosim.codec import Database
 from cosim.measurement import samples_per_period
 from cosim.node import Inputs, Node, NodeContext
 from diagnosis.online.monitor import Alarm
-from diagnosis.residuals import WINDOW, noise_scale
+from diagnosis.residuals import WINDOW, Cusum, Thresholds, cusum_scale, noise_scale
 
 ALARMS = "residual_alarms.json"
 
 
 class ResidualMonitor(Node):
-    """eq. (26)-(27) on the bus, every 0.1 s: one alarm when a signal's S passes its
-    threshold, another each time it passes it again after falling back below."""
+    """eq. (26)-(27) and the CUSUM on the bus, every 0.1 s: one alarm when a signal's
+    statistic passes its threshold, another each time it passes it again after falling back
+    below. ``thresholds``: both tests' (`Thresholds`), or eq. (26)'s alone (an array)."""
 
     name = "residuals"
 
-    def __init__(self, db: Database, ref: np.ndarray, thresholds: np.ndarray):
+    def __init__(self, db: Database, ref: np.ndarray, thresholds: Thresholds | np.ndarray):
         self.monitored = db.monitored_signals()
         self.names = [name for _, name, _ in self.monitored]
         self.rx = tuple(sorted({db.signal_message[n] for n in self.names}))
         self.ref = ref
         self.scale = noise_scale(ref)
-        self.thresholds = np.asarray(thresholds, dtype=float)
+        self.cusum_scale = cusum_scale(ref)
+        if not isinstance(thresholds, Thresholds):
+            thresholds = Thresholds(np.asarray(thresholds, float), np.full(len(self.names), np.inf))
+        self.thresholds = thresholds
         self.alarms: list[Alarm] = []
 
     def start(self, ctx: NodeContext) -> None:
         self.every = samples_per_period(ctx.dt)
         self.squares = np.zeros((WINDOW + 1, len(self.names)))
-        self.raised = np.zeros(len(self.names), dtype=bool)
+        self.cusum = Cusum(len(self.names))
+        self.raised = {"residual": np.zeros(len(self.names), bool)}
+        self.raised["cusum"] = self.raised["residual"].copy()
         self.folder = ctx.folder
 
     def step(self, t: float, rx: Inputs):
@@ -43,15 +50,20 @@ class ResidualMonitor(Node):
         if k % self.every or j >= len(self.ref):
             return {}
         values = rx.values
-        z = (np.array([values.get(n, 0.0) for n in self.names]) - self.ref[j]) / self.scale[j]
+        r = np.array([values.get(n, 0.0) for n in self.names]) - self.ref[j]
+        z = r / self.scale[j]
         self.squares[j % (WINDOW + 1)] = z * z
-        over = self.squares.sum(axis=0) > self.thresholds
-        for i in np.nonzero(over & ~self.raised)[0]:
-            number, name, _ = self.monitored[i]
-            detail = f"S{number} over its threshold"
-            self.alarms.append(Alarm(round(t, 6), "residual", name, detail))
-        self.raised = over
+        self._raise(t, "residual", self.squares.sum(axis=0) > self.thresholds.sums, "S")
+        g = self.cusum.step(r / self.cusum_scale[j])
+        self._raise(t, "cusum", g > self.thresholds.cusum, "G")
         return {}
+
+    def _raise(self, t: float, test: str, over: np.ndarray, symbol: str) -> None:
+        for i in np.nonzero(over & ~self.raised[test])[0]:
+            number, name, _ = self.monitored[i]
+            detail = f"{symbol}{number} over its threshold"
+            self.alarms.append(Alarm(round(t, 6), test, name, detail))
+        self.raised[test] = over
 
     def finish(self) -> dict:
         if self.folder is not None:

@@ -1,0 +1,93 @@
+"""How many PLS scores methods 1 and 2 need: their accuracy against the number of scores A,
+in the folds of a 5x2 cross-validation, and the same with the reduction fitted on every
+pattern (a leak, shown to measure how much it is worth).
+
+The scores of a NIPALS PLS2 fit are nested: a fit to ``components`` scores gives, in its
+first A, the scores of a fit to A (each component is found on X deflated by the ones before,
+so the rotations' first A columns depend on the first A weights and loadings alone). One
+fit a fold gives the whole curve. Method 1's and method 2's features are transforms of each
+pattern on its own, learned from nothing, so they are made once for every fold.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from sklearn.base import clone
+from sklearn.metrics import confusion_matrix
+
+from diagnosis.mpls import MPLS
+
+COMPONENTS = 16
+
+
+@dataclass
+class Curve:
+    """One classifier on one feature set: accuracy by A (rows: folds, columns: A = 1..n) and
+    the confusion summed over the folds at ``at``."""
+
+    accuracy: np.ndarray
+    confusion: np.ndarray
+    at: int
+    leaky: dict = field(default_factory=dict)  # the same with the reduction fitted on all
+
+    def mean(self) -> np.ndarray:
+        return self.accuracy.mean(axis=0) * 100
+
+    def first_reaching(self, target: float) -> int | None:
+        """The smallest A whose mean accuracy reaches ``target`` % (None: none does)."""
+        hit = np.flatnonzero(self.mean() >= target - 1e-9)
+        return int(hit[0]) + 1 if len(hit) else None
+
+
+def _scores(features, y, train, components):
+    """PLS scores of every pattern from a fit on ``train``: (patterns, components)."""
+    mpls = MPLS(components).fit(features[train], y[train])
+    return mpls.transform(features)
+
+
+def curves(
+    features: dict[str, np.ndarray],
+    classifiers: dict[str, object],
+    y: np.ndarray,
+    folds,
+    classes,
+    components: int = COMPONENTS,
+    at: int = 4,
+) -> dict[str, Curve]:
+    """Accuracy against A for every feature set x classifier, in fold (the reduction fitted
+    on the training half) and leaky (fitted on all patterns, labels included, then the
+    classifier alone cross-validated on the same folds); keys "FEATURES + CLASSIFIER"."""
+    out = {}
+    for fname, F in features.items():
+        leak = _scores(F, y, np.arange(len(y)), components)
+        runs = {f"{fname} + {c}": np.zeros((len(folds), components)) for c in classifiers}
+        leaks = {k: np.zeros((len(folds), components)) for k in runs}
+        confusion = {k: np.zeros((len(classes),) * 2, int) for k in runs}
+        for f, (train, test) in enumerate(folds):
+            scores = _scores(F, y, train, components)
+            for cname, proto in classifiers.items():
+                key = f"{fname} + {cname}"
+                for a in range(1, scores.shape[1] + 1):
+                    for s, table in ((scores, runs), (leak, leaks)):
+                        model = clone(proto).fit(s[train, :a], y[train])
+                        predicted = model.predict(s[test, :a])
+                        table[key][f, a - 1] = np.mean(predicted == y[test])
+                        if a == at and s is scores:
+                            confusion[key] += confusion_matrix(y[test], predicted, labels=classes)
+        for key in runs:
+            out[key] = Curve(runs[key], confusion[key], at, {"accuracy": leaks[key]})
+    return out
+
+
+def weak_pairs(confusion: np.ndarray, names, fewest: int = 1) -> list[tuple[str, str, int]]:
+    """The pairs of classes a confusion mixes up, both ways added, most first."""
+    c = confusion + confusion.T
+    pairs = [
+        (names[i], names[j], int(c[i, j]))
+        for i in range(len(names))
+        for j in range(i + 1, len(names))
+        if c[i, j] >= fewest
+    ]
+    return sorted(pairs, key=lambda p: -p[2])
