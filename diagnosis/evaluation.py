@@ -51,17 +51,17 @@ def methods(layout) -> dict[str, object]:
     """The paper's methods (and two beyond it) as scikit-learn estimators over pattern rows
     of ``layout``."""
     return {
-        "MPLS + SVM": make_pipeline(Windowed(layout=layout), MPLS(4), _svm()),
-        "MPLS + KNN": make_pipeline(Windowed(layout=layout), MPLS(4), _knn()),
-        "Wavelet + MPLS + SVM": make_pipeline(_wavelets(layout), MPLS(4), _svm()),
-        "Wavelet + MPLS + KNN": make_pipeline(_wavelets(layout), MPLS(4), _knn()),
+        "MPLS + SVM": make_pipeline(Windowed(layout=layout), MPLS(4), svm()),
+        "MPLS + KNN": make_pipeline(Windowed(layout=layout), MPLS(4), knn()),
+        "Wavelet + MPLS + SVM": make_pipeline(wavelets(layout), MPLS(4), svm()),
+        "Wavelet + MPLS + KNN": make_pipeline(wavelets(layout), MPLS(4), knn()),
         "D-matrix (Hamming)": DMatrixClassifier(layout, "hamming", modes=True),
         "D-matrix (Euclidean)": DMatrixClassifier(layout, "euclidean", modes=True),
         "D-matrix (real-valued, Euclidean)": DMatrixClassifier(layout, "euclidean", soft=True),
         "DMFD": DMFDClassifier(layout),
         "MPLS (A by inner CV) + SVM": make_pipeline(
             Windowed(layout=layout),
-            GridSearchCV(make_pipeline(MPLS(), _svm()), {"mpls__n_components": [4, 8, 12]}, cv=3),
+            GridSearchCV(make_pipeline(MPLS(), svm()), {"mpls__n_components": [4, 8, 12]}, cv=3),
         ),
         "Signature + SVM": make_pipeline(
             FeatureUnion(
@@ -77,23 +77,23 @@ def methods(layout) -> dict[str, object]:
     }
 
 
-def _wavelets(layout):
+def wavelets(layout):
     """Method 2's features: the residuals' wavelet details beside the bus blocks windowed."""
     bus = make_pipeline(
-        Select(keep=(RATES, COUNTERS), layout=layout), Windowed(layout=_bus_layout(layout))
+        Select(keep=(RATES, COUNTERS), layout=layout), Windowed(layout=bus_layout(layout))
     )
     return FeatureUnion([("wavelet", Wavelet(layout=layout)), ("bus", bus)])
 
 
-def _svm():
+def svm():
     return SVC(C=100, gamma=GAMMA)
 
 
-def _knn():
+def knn():
     return KNeighborsClassifier(n_neighbors=3)
 
 
-def _bus_layout(layout):
+def bus_layout(layout):
     """The layout of the rates and counters blocks alone."""
     return tuple(b for b in layout if b[0] in (RATES, COUNTERS)) if layout else None
 

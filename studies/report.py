@@ -16,6 +16,7 @@ from diagnosis import evaluation as ev
 from diagnosis.features import layout_of, pattern_matrix
 from studies.dataset import Dataset
 from studies.figures import confusion_png
+from studies.plsreport import a_curve_study
 
 NOTE = (
     "Ours: 5x2 cross-validation, stratified by class, the same ten folds for every method; "
@@ -51,9 +52,11 @@ def table4_study(
     names: Sequence[str] | None = None,
     seed: int = 0,
     progress: Callable[[str, int], None] | None = None,
+    curve: bool = True,
 ) -> tuple[str, dict]:
     """5x2cv of the methods on a data set: Table 4, the paired tests, confusion PNGs, JSON and
-    Markdown in ``out``; returns the printed text and the record."""
+    Markdown in ``out``, and (``curve``) methods 1 and 2 against the number of PLS scores on
+    the same folds (`studies.plsreport`); returns the printed text and the record."""
     started = time.monotonic()
     y = ds.label.astype(int)
     classes, counts = np.unique(y, return_counts=True)
@@ -66,7 +69,8 @@ def table4_study(
         )
     P = pattern_matrix(ds)
     candidates = pick(names, layout_of(ds))
-    results = ev.cross_validate(P, y, candidates, ev.splits(y, seed), classes, progress)
+    folds = ev.splits(y, seed)
+    results = ev.cross_validate(P, y, candidates, folds, classes, progress)
     summaries = {n: r.summary() for n, r in results.items()}
     best = max(summaries, key=lambda n: summaries[n]["accuracy"])
     tests = {
@@ -98,6 +102,9 @@ def table4_study(
     text = [ev.table4(summaries), "", f"paired tests, the best ({best}) against each:"]
     for pair, t in tests.items():
         text.append(f"  {pair:<60} t = {t['t']} (p {t['p_t']}), F = {t['f']} (p {t['p_f']})")
+    if curve:
+        curve_text, _ = a_curve_study(P, y, folds, classes, labels, layout_of(ds), out)
+        text += ["", curve_text, f"wrote {out / 'a_curve.png'}"]
     return "\n".join(text), record
 
 
