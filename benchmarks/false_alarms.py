@@ -19,10 +19,10 @@ import math
 import numpy as np
 
 from cosim.measurement import noise_copy
-from diagnosis.residuals import cusum, statistic
+from diagnosis.residuals import cusum_over, statistic
 from scenarios.nominal import reference, residual_thresholds
 from scenarios.scenario import load_scenario
-from studies.scoring import residual_alarms
+from studies.scoring import residual_alarms, rising_alarms
 
 SEED = 271828  # this benchmark's noise, [SEED, profile, copy]
 PROFILES = ("profile1", "profile2", "profile3", "profile4")
@@ -31,7 +31,7 @@ PROFILES = ("profile1", "profile2", "profile3", "profile4")
 def alarms(r: np.ndarray, ref: np.ndarray, th) -> tuple[int, int, int]:
     """Alarms of eq. (26), of the CUSUM, and of either (their sum)."""
     a = residual_alarms(statistic(r, ref), th.sums, 1.0, range(r.shape[1]))
-    b = residual_alarms(cusum(r, ref), th.cusum, 1.0, range(r.shape[1]), "cusum")
+    b = rising_alarms(cusum_over(r, ref, th.cusum), 1.0, range(r.shape[1]), "cusum")
     return len(a), len(b), len(a) + len(b)
 
 

@@ -29,10 +29,15 @@ deviations adds b - k a sample, so it is found about H / (b - k) samples after i
 where eq. (26) needs the bias to lift a sum of 51 squares past its noise. The reference
 drift k is half of the smallest bias worth finding: a sensor that reads x (1 + delta) has
 a residual of delta / sigma noise deviations (sigma = 7.7 %, the noise's share of the
-signal), so k = ``DELTA`` / (2 sigma), 0.32 for half the paper's severity. The noise scale
-s' is floored at ``CUSUM_FLOOR`` of the signal's range, far below eq. (26)'s ``FLOOR``: the
-noise is proportional to the signal, so a small signal has a small noise, and a 10 % bias
-of a battery current of a few amperes at idle is as many noise deviations as at full load.
+signal), so k = ``DELTA`` / (2 sigma), 0.32 for half the paper's severity. The noise is
+proportional to the signal, so a small signal has a small noise, and a 10 % bias of a battery
+current of a few amperes at idle is as many noise deviations as at full load; the eq. (26)
+test's ``FLOOR`` (1 % of the signal's range) hides it. The CUSUM runs at two floors of its
+noise scale s' (``CUSUM_FLOORS``): 0.1 % of the range, where a signal near zero counts for
+little, and 0.001 %, the noise model nearly as it is, where every sample counts alike; an
+alarm when either passes its threshold. The first is quicker on a signal that is large where
+the fault shows (its nominal maximum, so its threshold, is lower); the second sees a fault
+that shows only while a signal is small (F2 at standstill, F8 in the torques near zero).
 H_i is learned from the same nominal patterns as T_i: ``CUSUM_MARGIN`` times the largest
 max(G+, G-) there, plus one. (The largest of a CUSUM over a run has an exponential tail, so
 its margin is wider than eq. (26)'s.)
@@ -50,10 +55,10 @@ WINDOW = 50  # L of eq. (26): the sum runs over L + 1 samples
 FLOOR = 0.01  # the noise scale's floor, a share of the signal's largest |reference|
 MARGIN = 1.25  # the threshold over the largest nominal S
 #: The CUSUM: the relative bias its drift is half of (half the paper's severity, the smallest
-#: worth detecting), the floor of its noise scale (a share of the signal's largest
-#: |reference|), and its threshold over the largest nominal max(G+, G-).
+#: worth detecting), the floors of its noise scale (shares of the signal's largest
+#: |reference|; one CUSUM each), and its threshold over the largest nominal max(G+, G-).
 DELTA = 0.05
-CUSUM_FLOOR = 0.001
+CUSUM_FLOORS = (1e-3, 1e-5)
 CUSUM_MARGIN = 1.75
 
 
@@ -110,7 +115,7 @@ def drift(delta: float = DELTA) -> float:
     return delta / (2.0 * NOISE_SCALE)
 
 
-def cusum_scale(ref: np.ndarray, floor: float = CUSUM_FLOOR) -> np.ndarray:
+def cusum_scale(ref: np.ndarray, floor: float) -> np.ndarray:
     """s': the CUSUM's noise scale of every sample and signal of a reference (samples x
     signals), floored at ``floor`` of each signal's largest |reference|."""
     return np.sqrt(noise_variance(np.asarray(ref, np.float64), floor=floor))
@@ -125,27 +130,38 @@ def lindley(x: np.ndarray) -> np.ndarray:
 
 
 def cusum(
-    residuals: np.ndarray, ref: np.ndarray, delta: float = DELTA, floor: float = CUSUM_FLOOR
+    residuals: np.ndarray, ref: np.ndarray, delta: float = DELTA, floors=CUSUM_FLOORS
 ) -> np.ndarray:
-    """max(G+, G-) for every sample and signal of a run's residuals (samples x signals)."""
+    """max(G+, G-) for every noise floor, sample and signal of a run's residuals (samples x
+    signals): (floors, samples, signals)."""
     n = min(len(residuals), len(ref))
-    z = residuals[:n] / cusum_scale(ref, floor)[:n]
     k = drift(delta)
-    return np.maximum(lindley(z - k), lindley(-z - k))
+    out = []
+    for floor in floors:
+        z = residuals[:n] / cusum_scale(ref, floor)[:n]
+        out.append(np.maximum(lindley(z - k), lindley(-z - k)))
+    return np.stack(out)
+
+
+def cusum_over(residuals: np.ndarray, ref: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Where the CUSUM of either noise floor is over its threshold ``h`` (floors x signals):
+    (samples, signals) of bool."""
+    return (cusum(residuals, ref) > np.asarray(h)[:, None, :]).any(axis=0)
 
 
 def learn_cusum(
     ref: np.ndarray, nominal: list[np.ndarray], margin: float = CUSUM_MARGIN
 ) -> np.ndarray:
-    """H_i: ``margin`` times the largest max(G+, G-) of signal i over nominal patterns (their
-    signals), plus one."""
-    peak = np.max([cusum(x[: len(ref)] - ref, ref).max(axis=0) for x in nominal], axis=0)
+    """H: ``margin`` times the largest max(G+, G-) of each floor and signal over nominal
+    patterns (their signals), plus one; (floors, signals)."""
+    peak = np.max([cusum(x[: len(ref)] - ref, ref).max(axis=1) for x in nominal], axis=0)
     return margin * peak + 1.0
 
 
 @dataclass(frozen=True)
 class Thresholds:
-    """A residual test's thresholds per signal: T_i of eq. (26) and H_i of the CUSUM."""
+    """The residual tests' thresholds: T_i of eq. (26) per signal, H of the CUSUM per noise
+    floor and signal."""
 
     sums: np.ndarray
     cusum: np.ndarray
@@ -155,7 +171,9 @@ class Thresholds:
 
     @classmethod
     def from_json(cls, d) -> Thresholds:
-        return cls(np.asarray(d["sums"], float), np.asarray(d["cusum"], float))
+        return cls(
+            np.asarray(d["sums"], float), np.asarray(d["cusum"], float).reshape(-1, len(d["sums"]))
+        )
 
 
 def learn_both(ref: np.ndarray, nominal: list[np.ndarray]) -> Thresholds:
@@ -165,13 +183,13 @@ def learn_both(ref: np.ndarray, nominal: list[np.ndarray]) -> Thresholds:
 
 class Cusum:
     """The CUSUM one sample at a time, as on the bus: `step` takes a sample's residuals in
-    noise units (z) and returns max(G+, G-) of every signal, the values `cusum` finds over a
-    whole run."""
+    noise units at every floor (z: floors x signals) and returns max(G+, G-) of each, the
+    values `cusum` finds over a whole run."""
 
-    def __init__(self, signals: int, delta: float = DELTA):
+    def __init__(self, signals: int, delta: float = DELTA, floors: int = len(CUSUM_FLOORS)):
         self.k = drift(delta)
-        self.up = np.zeros(signals)
-        self.down = np.zeros(signals)
+        self.up = np.zeros((floors, signals))
+        self.down = np.zeros((floors, signals))
 
     def step(self, z: np.ndarray) -> np.ndarray:
         self.up = np.maximum(self.up + (z - self.k), 0.0)

@@ -27,7 +27,7 @@ from cosim.runfolder import sha256
 from cosim.timedbus import DEFAULT_BITRATE
 from diagnosis.online.monitor import BusMonitor
 from diagnosis.residuals import (
-    CUSUM_FLOOR,
+    CUSUM_FLOORS,
     CUSUM_MARGIN,
     DELTA,
     FLOOR,
@@ -145,7 +145,7 @@ def residual_thresholds(scenario: Scenario, copies: bool = True) -> Thresholds:
     runs of the scenario as it is, with the sensor noise in the loop if it has any
     (``LEARN_RUNS`` seeds), or the reference itself if not."""
     kind = "copies" if copies else ("loop" if scenario.noise else "clean")
-    spec = (WINDOW, FLOOR, MARGIN, DELTA, CUSUM_FLOOR, CUSUM_MARGIN, kind, LEARN_SEED)
+    spec = (WINDOW, FLOOR, MARGIN, DELTA, CUSUM_FLOORS, CUSUM_MARGIN, kind, LEARN_SEED)
     spec += (LEARN_COPIES,) if kind == "copies" else (LEARN_RUNS,) if kind == "loop" else ()
     path = _path("residuals", "thresholds", key(scenario, "thresholds", *spec), ".json")
     found = _read_json(path)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.files import save_figure
-from diagnosis.residuals import Thresholds, cusum, statistic
+from diagnosis.residuals import CUSUM_FLOORS, Thresholds, cusum, statistic
 from studies.dataset import Dataset
 
 
@@ -88,11 +88,13 @@ def _fig14(ds: Dataset, f2: int, thresholds: dict[str, Thresholds], path: Path) 
     profile = ds.profiles[ds.profile[f2]]
     ref, r = ds.reference[ds.profile[f2]], ds.X[f2].T
     th = thresholds[profile]
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    panels = (
-        (statistic(r, ref)[:, j], th.sums[j], "S", "windowed sum of squared residuals"),
-        (cusum(r, ref)[:, j], th.cusum[j], "G", "CUSUM max(G+, G-)"),
-    )
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    g = cusum(r, ref)[:, :, j]
+    panels = [(statistic(r, ref)[:, j], th.sums[j], "S", "windowed sum of squares")]
+    panels += [
+        (g[f], th.cusum[f, j], "G", f"CUSUM, floor {floor:g}")
+        for f, floor in enumerate(CUSUM_FLOORS)
+    ]
     t = np.arange(len(ref)) * ds.period
     for ax, (v, limit, symbol, ylabel) in zip(axes, panels, strict=True):
         ax.semilogy(t[: len(v)], np.maximum(v, 1e-3), lw=0.7, label=f"{symbol} of {name} (S7)")

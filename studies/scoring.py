@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from diagnosis.residuals import Thresholds, cusum, statistic
+from diagnosis.residuals import Thresholds, cusum_over, statistic
 from studies.dataset import Dataset
 
 #: The sets of tests scored, by the residual tests they hold (all hold the bus monitor's).
@@ -39,7 +39,12 @@ class PatternScore:
 
 def residual_alarms(s: np.ndarray, thresholds: np.ndarray, period: float, names, test="residual"):
     """(time, test, signal) each time a signal's statistic passes its threshold."""
-    over = s > thresholds
+    return rising_alarms(s > thresholds, period, names, test)
+
+
+def rising_alarms(over: np.ndarray, period: float, names, test: str) -> list:
+    """(time, test, signal) each time a signal's test fails after passing (samples x
+    signals of bool)."""
     rising = over & ~np.vstack([np.zeros((1, over.shape[1]), bool), over[:-1]])
     k, j = np.nonzero(rising)
     return [(round(float(k_) * period, 6), test, names[j_]) for k_, j_ in zip(k, j, strict=True)]
@@ -50,7 +55,7 @@ def pattern_alarms(ds: Dataset, p: int, thresholds: Thresholds) -> list[tuple]:
     ref = ds.reference[ds.profile[p]]
     r = ds.X[p].T
     alarms = residual_alarms(statistic(r, ref), thresholds.sums, ds.period, ds.signals)
-    alarms += residual_alarms(cusum(r, ref), thresholds.cusum, ds.period, ds.signals, "cusum")
+    alarms += rising_alarms(cusum_over(r, ref, thresholds.cusum), ds.period, ds.signals, "cusum")
     alarms += [(a["time"], a["test"], a["message"]) for a in ds.alarms(p)]
     return sorted(alarms)
 

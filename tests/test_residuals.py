@@ -13,7 +13,7 @@ from diagnosis.online.residual_node import ResidualMonitor
 from scenarios.nominal import reference, residual_thresholds
 from scenarios.run import run
 from scenarios.scenario import load_scenario
-from studies.scoring import residual_alarms
+from studies.scoring import residual_alarms, rising_alarms
 
 DB = vehicle_db()
 NAMES = [name for _, name, _ in DB.monitored_signals()]
@@ -46,7 +46,7 @@ def test_nominal_noise_copies_pass_and_a_bias_fails(short):
     for _ in range(5):
         r = noise_copy(ref, rng) - ref
         assert (R.first_exceedance(R.statistic(r, ref), th.sums) < 0).all()
-        assert (R.first_exceedance(R.cusum(r, ref), th.cusum) < 0).all()
+        assert not R.cusum_over(r, ref, th.cusum).any()
     biased = ref.copy()
     j = NAMES.index("Vehicle_Speed")
     biased[400:, j] *= 1.1  # a 10 % sensor bias from 40 s
@@ -54,7 +54,7 @@ def test_nominal_noise_copies_pass_and_a_bias_fails(short):
     first = R.first_exceedance(R.statistic(r, ref), th.sums)
     assert 400 <= first[j] <= 600, first[j]  # within 20 s
     assert (np.delete(first, j) < 0).all()
-    sequential = R.first_exceedance(R.cusum(r, ref), th.cusum)
+    sequential = R.first_exceedance(R.cusum_over(r, ref, th.cusum), 0.5)
     assert 400 <= sequential[j] <= 450, sequential[j]  # within 5 s
     assert (np.delete(sequential, j) < 0).all()
 
@@ -62,16 +62,17 @@ def test_nominal_noise_copies_pass_and_a_bias_fails(short):
 def test_the_cusum_is_pages_recursion_and_its_drift_half_the_bias():
     rng = np.random.default_rng(3)
     ref = 10.0 + rng.random((500, 2))
-    r = rng.standard_normal((500, 2)) * R.cusum_scale(ref)
+    scales = np.stack([R.cusum_scale(ref, f) for f in R.CUSUM_FLOORS], axis=1)
+    r = rng.standard_normal((500, 2)) * scales[:, 0]
     online = R.Cusum(2)
-    steps = np.array([online.step(z) for z in r / R.cusum_scale(ref)])
-    assert R.cusum(r, ref) == pytest.approx(steps, abs=1e-9)
+    steps = np.array([online.step(z) for z in r[:, None, :] / scales])  # samples, floors, signals
+    assert R.cusum(r, ref) == pytest.approx(steps.transpose(1, 0, 2), abs=1e-9)
     assert R.drift(0.05) == pytest.approx(0.05 / 2 / 0.006**0.5)
     up, down = np.zeros(2), np.zeros(2)  # Page's two recursions, written out
-    for k, z in enumerate(r / R.cusum_scale(ref)):
+    for k, z in enumerate(r / scales[:, 0]):
         up = np.maximum(0, up + z - R.drift())
         down = np.maximum(0, down - z - R.drift())
-        assert np.maximum(up, down) == pytest.approx(steps[k])
+        assert np.maximum(up, down) == pytest.approx(steps[k, 0])
 
 
 def test_the_online_monitor_raises_what_the_offline_test_finds(short):
@@ -81,7 +82,7 @@ def test_the_online_monitor_raises_what_the_offline_test_finds(short):
     result = run(scenario, observers=[monitor])
     r = result.signals - ref[: len(result.signals)]
     offline = residual_alarms(R.statistic(r, ref), th.sums, 0.1, NAMES)
-    offline += residual_alarms(R.cusum(r, ref), th.cusum, 0.1, NAMES, "cusum")
+    offline += rising_alarms(R.cusum_over(r, ref, th.cusum), 0.1, NAMES, "cusum")
     online = [(a.time, a.test, a.message) for a in monitor.alarms]
     assert sorted(online) == sorted(offline) and online
     assert {test for _, test, _ in online} == {"residual", "cusum"}

@@ -12,7 +12,7 @@ from cosim.codec import Database
 from cosim.measurement import samples_per_period
 from cosim.node import Inputs, Node, NodeContext
 from diagnosis.online.monitor import Alarm
-from diagnosis.residuals import WINDOW, Cusum, Thresholds, cusum_scale, noise_scale
+from diagnosis.residuals import CUSUM_FLOORS, WINDOW, Cusum, Thresholds, cusum_scale, noise_scale
 
 ALARMS = "residual_alarms.json"
 
@@ -30,9 +30,11 @@ class ResidualMonitor(Node):
         self.rx = tuple(sorted({db.signal_message[n] for n in self.names}))
         self.ref = ref
         self.scale = noise_scale(ref)
-        self.cusum_scale = cusum_scale(ref)
+        self.cusum_scale = np.stack([cusum_scale(ref, f) for f in CUSUM_FLOORS], axis=1)
         if not isinstance(thresholds, Thresholds):
-            thresholds = Thresholds(np.asarray(thresholds, float), np.full(len(self.names), np.inf))
+            thresholds = Thresholds(
+                np.asarray(thresholds, float), np.full((len(CUSUM_FLOORS), len(self.names)), np.inf)
+            )
         self.thresholds = thresholds
         self.alarms: list[Alarm] = []
 
@@ -55,7 +57,7 @@ class ResidualMonitor(Node):
         self.squares[j % (WINDOW + 1)] = z * z
         self._raise(t, "residual", self.squares.sum(axis=0) > self.thresholds.sums, "S")
         g = self.cusum.step(r / self.cusum_scale[j])
-        self._raise(t, "cusum", g > self.thresholds.cusum, "G")
+        self._raise(t, "cusum", (g > self.thresholds.cusum).any(axis=0), "G")
         return {}
 
     def _raise(self, t: float, test: str, over: np.ndarray, symbol: str) -> None:
