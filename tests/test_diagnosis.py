@@ -43,6 +43,10 @@ def test_5x2cv_table4_and_its_files(both, tmp_path):
     assert json.loads((tmp_path / "table4.json").read_text())["patterns"] == len(both)
     assert "| DMFD |" in (tmp_path / "table4.md").read_text()
     assert len(list(tmp_path.glob("confusion-*.png"))) == len(acc)
+    curve = json.loads((tmp_path / "a_curve.json").read_text())
+    assert curve["A"] == list(range(1, 17)) and set(curve["methods"]) >= {"MPLS + SVM"}
+    assert curve["methods"]["MPLS + SVM"]["accuracy"][3] == acc["MPLS + SVM"]  # A = 4: Table 4's
+    assert "[leaky]" in text and (tmp_path / "a_curve.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_folds_are_stratified_halves_shared_by_every_method():
