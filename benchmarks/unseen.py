@@ -9,7 +9,8 @@ Usage: python benchmarks/unseen.py [--train runs/paper] [--test runs/unseen-benc
 Makes the test data set first where ``--test`` holds none (`rbs matrix` with these
 options, resumable), then prints every method's accuracy with what it confused, and every
 fault's detection (patterns detected, mean and max delay) by eq. (26), by the CUSUM and by
-either, each with the bus monitor's tests.
+either, each with the bus monitor's tests. Beside the methods, one candidate: DMFD with its
+coupling tests given each residual's relative bias (`diagnosis.outcomes.coupling_given_bias`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,10 @@ import argparse
 import os
 from pathlib import Path
 
+import numpy as np
+
+from diagnosis.dmfd import DMFDClassifier
+from diagnosis.features import layout_of, pattern_matrix
 from scenarios.nominal import residual_thresholds
 from scenarios.scenario import load_scenario
 from studies.dataset import load_dataset, read_record
@@ -44,6 +49,11 @@ def main() -> None:
     train, test = load_dataset(args.train), load_dataset(args.test)
     text, _ = transfer_study([train], test, args.test / "diagnosis")
     print(text)
+    # a candidate beside the methods: DMFD with the coupling tests given each residual's bias
+    P, y = pattern_matrix(train), train.label.astype(int)
+    model = DMFDClassifier(layout_of(test), coupling="given-bias").fit(P, y)
+    acc = 100 * np.mean(model.predict(pattern_matrix(test)) == test.label)
+    print(f"{'DMFD (coupling given the bias)':<36}{acc:>8.1f} %")
     thresholds = {name: residual_thresholds(load_scenario(name)) for name in PROFILES}
     print(table(summary(score(test, thresholds))))
 

@@ -258,7 +258,9 @@ class DMFDClassifier(TestClassifier):
         # the most steps of an inference; 20 chosen on folds of other splits than the report's
         # (seed 100): 99.3 % in 1.6 ms a pattern, as many as with 100 steps in 6.6 ms
         self.subgradient_steps = subgradient_steps
-        self.coupling = coupling  # the acceleration-coupling tests too (`diagnosis.outcomes`)
+        # the acceleration-coupling tests too (`diagnosis.outcomes`): True, or "given-bias"
+        # for the coupling with each residual's relative bias taken out
+        self.coupling = coupling
 
     def fit(self, X, y):
         X, y, o = self._fit_tests(X, y)

@@ -99,7 +99,8 @@ class TestBank(BaseEstimator):
         s, kinds = statistics(X, self.layout, self.epoch)
         if not self.coupling:
             return s, kinds
-        z = coupling(X, self.layout, self.epoch)
+        given = self.coupling == "given-bias"
+        z = (coupling_given_bias if given else coupling)(X, self.layout, self.epoch)
         return np.concatenate([s, z], axis=1), kinds + ["both"] * z.shape[1]
 
     def fit(self, X, y):
@@ -180,6 +181,42 @@ def coupling(X, layout, epoch: float | None = None) -> np.ndarray:
         num = np.einsum("njep,njep->nje", wa, r[:, :, :cut].reshape(n, j, e, per)).cumsum(axis=2)
         den = np.sqrt(np.einsum("njep,nep->nje", wa, a[:, 0]).cumsum(axis=2))
         z = np.where(den > 0, num / np.maximum(den, 1e-300), 0.0)
+    return z[:, :, 0] if epoch is None else z
+
+
+def coupling_given_bias(X, layout, epoch: float | None = None) -> np.ndarray:
+    """`coupling` with the residual's relative bias taken out: the z of the acceleration's
+    coefficient gamma when the residual is regressed on the reference and the acceleration
+    together (r = beta ref + gamma a + noise, weights 1 / the noise variance),
+
+        z = (A Q - B P) / sqrt(A (A C - B^2)),
+
+    A = sum(w ref^2), B = sum(w ref a), C = sum(w a^2), P = sum(w ref r), Q = sum(w a r). A
+    sensor bias (r = Delta ref) then couples to nothing, even on a signal that moves with the
+    acceleration (a current, a torque); what the reference does not explain does. Shapes as
+    `coupling`'s."""
+    b = blocks(np.asarray(X), layout)
+    r = b[RESIDUALS]
+    n, j, k = r.shape
+    per, e = (k, 1) if epoch is None else _epochs(k, epoch)
+    if ACCELERATION not in b or REFERENCE not in b:
+        z = np.zeros((n, j, e))
+    else:
+        cut = e * per
+
+        def cut_up(x):
+            return x[:, :, :cut].astype(np.float64).reshape(len(x), x.shape[1], e, per)
+
+        a, ref, rr = cut_up(b[ACCELERATION]), cut_up(b[REFERENCE]), cut_up(r)
+        w = 1.0 / cut_up(noise_variance(b[REFERENCE], axis=2))
+
+        def total(u, v):
+            return np.einsum("njep,njep->nje", w * u, v).cumsum(axis=2)
+
+        a = np.broadcast_to(a, ref.shape)
+        A, B, C = total(ref, ref), total(ref, a), total(a, a)
+        det = np.maximum(A * C - B * B, 1e-6 * A * C + 1e-300)
+        z = (A * total(a, rr) - B * total(ref, rr)) / np.sqrt(np.maximum(A * det, 1e-300))
     return z[:, :, 0] if epoch is None else z
 
 

@@ -100,7 +100,9 @@ def _fig14(ds: Dataset, f2: int, thresholds: dict[str, Thresholds], path: Path) 
         ax.semilogy(t[: len(v)], np.maximum(v, 1e-3), lw=0.7, label=f"{symbol} of {name} (S7)")
         _over_time(ax, limit, "threshold", _onset(ds, f2), "F2", ylabel, "")
         ax.legend(loc="lower right")
-    axes[0].set(xlabel="", title=f"Residual tests under F2, {profile} (cf. Fig. 14)")
+    for ax in axes[:-1]:
+        ax.set(xlabel="")
+    axes[0].set(title=f"Residual tests under F2, {profile} (cf. Fig. 14)")
     return save_figure(fig, path)
 
 

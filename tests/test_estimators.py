@@ -19,6 +19,7 @@ ESTIMATORS = [
     DMatrixClassifier(modes=True),
     DMatrixClassifier(metric="euclidean", soft=True),
     DMFDClassifier(subgradient_steps=20),
+    DMFDClassifier(subgradient_steps=20, coupling="given-bias"),
 ]
 
 
