@@ -197,3 +197,20 @@ def test_rbs_matrix_scores_detection_and_draws_the_figures(tmp_path):
     assert "X: 8 x 25 x 401" in out.stdout
     for name in ("fig13_message_rate_histogram", "fig14_residual_F2", "fig15_message_rate_F12"):
         assert (tmp_path / "figures" / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_every_case_that_cannot_run_is_named_in_one_line(tmp_path):
+    with pytest.raises(ConfigError) as err:
+        plan(["profile1", "profile2"], ["F2:onset=50", "F5:onset=60", "F7"], duration=40.0)
+    text = str(err.value)
+    assert "\n" not in text and text.startswith("6 of 8 cases cannot run")
+    for case in ("profile1-F2-onset50", "profile2-F5-onset60", "profile2-F7"):
+        assert case in text
+    assert "the fault starts at 50 s, when the 40 s run has ended" in text
+    out = subprocess.run(
+        rbs_cmd("reproduce", "--onset", "5000", "--out", str(tmp_path / "x")),
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "30 of 34" in out.stderr
+    assert not (tmp_path / "x").exists()  # nothing written

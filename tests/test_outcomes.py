@@ -93,3 +93,26 @@ def test_the_coupling_tests_learn_from_nominal_and_fail_as_the_evidence_grows(sh
     z = coupling(x_heavy, layout, epoch=50.0)
     # the last epoch ends one sample (of 2001) before the run: about the whole-run statistic
     assert z[:, :, -1] == pytest.approx(coupling(x_heavy, layout), abs=0.05)
+
+
+def test_given_its_bias_a_sensor_bias_couples_to_nothing_and_a_moving_residual_still_does():
+    rng = np.random.default_rng(5)
+    k = 3000
+    a = np.sin(np.arange(k) / 40.0)  # an acceleration
+    ref = np.stack([50 + 40 * a, 20 + 5 * np.cos(np.arange(k) / 7.0)], axis=1)  # one moves with a
+    layout = ((RESIDUALS, 2, k), (REFERENCE, 2, k), (ACCELERATION, 1, k))
+
+    def row(residual):
+        parts = {RESIDUALS: residual.T[None], REFERENCE: ref.T[None], ACCELERATION: a[None, None]}
+        return rows(parts, layout)
+
+    noise = noise_copy(ref, rng) - ref
+    biased = row(noise + 0.1 * ref)  # a 10 % sensor bias on both
+    assert abs(coupling(biased, layout)[0, 0]) > 10  # plain: the bias moves with a
+    assert np.abs(outcomes.coupling_given_bias(biased, layout)).max() < 4  # given it: nothing
+    moving = row(noise + 0.5 * a[:, None] * np.array([1.0, 1.0]))  # what ref does not explain
+    assert np.abs(outcomes.coupling_given_bias(moving, layout)).min() > 6
+    by_epoch = outcomes.coupling_given_bias(moving, layout, epoch=100.0)
+    assert by_epoch.shape == (1, 2, 3) and by_epoch[0, 1, -1] == pytest.approx(
+        outcomes.coupling_given_bias(moving, layout)[0, 1], rel=1e-6
+    )
