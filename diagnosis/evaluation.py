@@ -164,9 +164,10 @@ def cross_validate(
 
     results = {name: Result(confusion=np.zeros((len(classes),) * 2, int)) for name in candidates}
     for f, (train, test) in enumerate(folds):
+        P_train, P_test = P[train], P[test]  # one copy of each half a fold, for every method
         for name, proto in candidates.items():
-            model = clone(proto).fit(P[train], y[train])
-            predicted, elapsed, alone = timed_predict(model, P[test])
+            model = clone(proto).fit(P_train, y[train])
+            predicted, elapsed, alone = timed_predict(model, P_test)
             res = results[name]
             res.accuracy.append(float(np.mean(predicted == y[test])))
             res.test_time.append(elapsed)
