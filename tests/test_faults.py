@@ -5,12 +5,13 @@ measured from the run's own trace and signals."""
 import json
 import math
 import re
+import subprocess
 
 import can
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from support import vehicle_db
+from support import rbs_cmd, vehicle_db
 
 from cosim.bus import BusSpec
 from cosim.errors import ConfigError
@@ -238,3 +239,18 @@ def test_a_user_script_by_path(tmp_path):
     run(BASE.replace(faults=[f"{script}:onset=1"], duration=3.0), tmp_path / "out", trace=True)
     t = _times(tmp_path / "out", {0x24})
     assert t.max() < 1.0
+
+
+def test_rbs_faults_ranges_are_the_ranges_a_run_refuses_outside():
+    out = subprocess.run(rbs_cmd("faults", "--ranges"), capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    for cls in CATALOG.values():
+        block = out.stdout.split(f"{cls.name:<4} ", 1)[1].split("\nF", 1)[0]
+        for name, p in cls.spec().items():
+            assert re.search(
+                rf"^ +{name} +\S+ +" + re.escape(f"[{p.low:g}, {p.high:g}]"), block, re.M
+            ), name
+    # the edge of a listed range: inside runs, outside is refused
+    with pytest.raises(ConfigError, match=r"rate=1\.01 is out of range \[0, 1\]"):
+        make("F9:rate=1.01")
+    assert make("F9:rate=1").values["rate"] == 1
