@@ -1,10 +1,10 @@
 """Real-time factor of the closed loop (simulated seconds per wall second) on each backend,
 with and without trace files, measured in one run; then where the in-process time goes.
 
-Usage: python benchmarks/closed_loop.py [--seconds 1400] [--multi-seconds 120] [--repeat 3]
+Usage: python benchmarks/closed_loop.py [--seconds 1400] [--multi-seconds 300] [--repeat 3]
 
 The multi-process backend is timed over a shorter stretch (its start-up of eight processes
-is excluded by timing two lengths and taking the difference). Every backend carries the
+is excluded by timing two lengths, the best of --repeat each, and taking the difference). Every backend carries the
 frames at once here (the ideal bus, bitrate none), as the multi-process ones always do;
 benchmarks/timed_bus.py measures the timed bus against it.
 """
@@ -66,13 +66,13 @@ def main() -> None:
     )
     parser.add_argument("--seconds", type=float, default=1400.0, help="in-process run length")
     parser.add_argument(
-        "--multi-seconds", type=float, default=120.0, help="multi-process run length"
+        "--multi-seconds", type=float, default=300.0, help="multi-process run length"
     )
     parser.add_argument(
         "--repeat",
         type=int,
         default=3,
-        help="in-process runs are timed this many times, the best kept",
+        help="every run is timed this many times, the best kept",
     )
     args = parser.parse_args()
     base = load_scenario("profile1")
@@ -87,8 +87,9 @@ def main() -> None:
             rows.append((interface, trace, seconds / wall))
     short, long_ = args.multi_seconds / 4, args.multi_seconds
     for trace in (False, True):
-        t_short = timed(base.replace(duration=short), BusSpec("udp_multicast"), trace)
-        t_long = timed(base.replace(duration=long_), BusSpec("udp_multicast"), trace)
+        bus = BusSpec("udp_multicast")
+        t_short = timed(base.replace(duration=short), bus, trace, args.repeat)
+        t_long = timed(base.replace(duration=long_), bus, trace, args.repeat)
         rows.append(("udp_multicast", trace, (long_ - short) / (t_long - t_short)))
     reference = rows[0][2]
     for interface, trace, rtf in rows:

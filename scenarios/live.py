@@ -92,7 +92,7 @@ def add_monitor_command(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "monitor",
         help="the bus monitor's alarms on a running bus as they happen, or on a trace",
-        description="With TRACE: the bus monitor and the residual test of eq. (26) on a "
+        description="With TRACE: the bus monitor and the residual tests (eq. 26, the CUSUM) on a "
         "recorded trace (BLF, ASC, candump .log, TRC, CSV; MF4 with asammdf), its frames "
         "taken tick by tick by their stamps, as the run that wrote it took them; the alarms "
         "are printed and written to DIR/alarms.json (and residual_alarms.json where the trace "

@@ -2,7 +2,7 @@
 
 The trace's frames are taken tick by tick by their stamps (`cosim.feed.replay`), in the order
 a run takes them in, by the same two monitors as ``rbs run --monitor``: the message-rate,
-alive-counter and timeout tests, and the residual test of eq. (26) where the trace carries
+alive-counter and timeout tests, and the residual tests (eq. 26, the CUSUM) where the trace carries
 the monitored signals. So a run's own trace gives back the run's own alarms, and a trace
 recorded elsewhere (CANoe's BLF, candump's log, PCAN's TRC) is checked with the paper's tests.
 """
