@@ -176,9 +176,14 @@ class Thresholds:
         )
 
 
-def learn_both(ref: np.ndarray, nominal: list[np.ndarray]) -> Thresholds:
+def learn_both(
+    ref: np.ndarray,
+    nominal: list[np.ndarray],
+    margin: float = MARGIN,
+    cusum_margin: float = CUSUM_MARGIN,
+) -> Thresholds:
     """Both tests' thresholds from the same nominal patterns."""
-    return Thresholds(learn(ref, nominal), learn_cusum(ref, nominal))
+    return Thresholds(learn(ref, nominal, margin), learn_cusum(ref, nominal, cusum_margin))
 
 
 class Cusum:

@@ -104,9 +104,9 @@ def _output_arguments(p: argparse.ArgumentParser) -> None:
         "--monitor",
         action="store_true",
         help="run the bus monitor: message rates against thresholds learned from a nominal "
-        "run, alive counters, timeouts (alarms.json), and the residual tests, eq. (26) and the CUSUM, "
-        "against the nominal reference, with thresholds learned from nominal runs like this "
-        "one (residual_alarms.json)",
+        "run, alive counters, timeouts (alarms.json), and the residual tests, eq. (26) and "
+        "the CUSUM, against the nominal reference, with thresholds learned from nominal runs "
+        "like this one (residual_alarms.json)",
     )
 
 

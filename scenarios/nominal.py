@@ -49,8 +49,15 @@ LEARN_SECONDS = 30.0
 #: and their seed (its own: never a test pattern's).
 LEARN_COPIES = 20
 LEARN_SEED = 7919
-#: Nominal runs with the sensor noise in the loop that thresholds for such runs come from.
-LEARN_RUNS = 3
+#: Nominal runs with the sensor noise in the loop that thresholds for such runs come from,
+#: and the margins of eq. (26) and of the CUSUM over their largest values. The controllers
+#: react to the noise, so the car wanders from the reference by another amount in every
+#: run, with a long tail: 3 runs and the data set's margins (1.25, 1.75) left a false alarm
+#: in 14 of 16 other nominal 300 s runs of Profile 1; 12 runs and these margins none in 16
+#: whole runs of Profiles 1 and 2 (seeds 100-115, used for this choice; 2.5 for the CUSUM
+#: left 2 in Profile 2).
+LEARN_RUNS = 12
+LOOP_MARGINS = (2.0, 3.0)
 
 
 def code_hash(root: Path = ROOT) -> str:
@@ -153,8 +160,9 @@ def residual_thresholds(scenario: Scenario, copies: bool = True) -> Thresholds:
     runs of the scenario as it is, with the sensor noise in the loop if it has any
     (``LEARN_RUNS`` seeds), or the reference itself if not."""
     kind = "copies" if copies else ("loop" if scenario.noise else "clean")
-    spec = (WINDOW, FLOOR, MARGIN, DELTA, CUSUM_FLOORS, CUSUM_MARGIN, kind, LEARN_SEED)
-    spec += (LEARN_COPIES,) if kind == "copies" else (LEARN_RUNS,) if kind == "loop" else ()
+    margins = LOOP_MARGINS if kind == "loop" else (MARGIN, CUSUM_MARGIN)
+    spec = (WINDOW, FLOOR, *margins, DELTA, CUSUM_FLOORS, kind, LEARN_SEED)
+    spec += {"copies": (LEARN_COPIES,), "loop": (LEARN_RUNS,), "clean": ()}[kind]
     path = _path("residuals", "thresholds", key(scenario, "thresholds", *spec), ".json")
     found = _read_json(path)
     if isinstance(found, dict):
@@ -169,7 +177,7 @@ def residual_thresholds(scenario: Scenario, copies: bool = True) -> Thresholds:
         ]
     else:
         nominal = [ref]
-    found = learn_both(ref, nominal)
+    found = learn_both(ref, nominal, *margins)
     with atomic_write(path) as f:
         json.dump(found.to_json(), f)
     return found

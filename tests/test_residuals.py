@@ -3,9 +3,12 @@ copies, thresholds learned from nominal data that stay silent on nominal data an
 sensor bias, and the online monitor raising exactly the alarms the offline tests find in the
 same run."""
 
+import json
+import subprocess
+
 import numpy as np
 import pytest
-from support import vehicle_db
+from support import rbs_cmd, vehicle_db
 
 from cosim.measurement import noise_copy
 from diagnosis import residuals as R
@@ -87,3 +90,26 @@ def test_the_online_monitor_raises_what_the_offline_test_finds(short):
     assert sorted(online) == sorted(offline) and online
     assert {test for _, test, _ in online} == {"residual", "cusum"}
     assert all(t >= 30 for t, _, _ in online)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "profile, seconds", [("profile1", 5), ("profile1", 30), ("profile1", 60), ("profile2", 60)]
+)
+def test_rbs_run_monitor_with_the_noise_in_the_loop_raises_no_alarm_on_a_nominal_run(
+    profile, seconds, tmp_path
+):
+    """`rbs run --monitor`'s residual tests learn from nominal runs with the noise in the loop
+    (seeds of their own), where the car wanders from the reference: a run of another seed,
+    here the scenario's default, stays silent (with 3 learning runs and the data set's margins,
+    the three of Profile 1 alarmed)."""
+    out = tmp_path / "run"
+    done = subprocess.run(
+        rbs_cmd("run", profile, "--duration", str(seconds), "--monitor", "--out", str(out)),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    assert json.loads((out / "residual_alarms.json").read_text()) == []
+    assert json.loads((out / "alarms.json").read_text()) == []
