@@ -5,8 +5,8 @@ Usage: python benchmarks/closed_loop.py [--seconds 1400] [--multi-seconds 300] [
 
 The multi-process backend is timed over a shorter stretch (its start-up of eight processes
 is excluded by timing two lengths, the best of --repeat each, and taking the difference).
-Every backend carries the frames at once here (the ideal bus, bitrate none), as the multi-process ones always do;
-benchmarks/timed_bus.py measures the timed bus against it.
+Every backend carries the frames at once here (the ideal bus, bitrate none), as the
+multi-process ones always do; benchmarks/timed_bus.py measures the timed bus against it.
 """
 
 from __future__ import annotations
