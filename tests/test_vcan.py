@@ -333,9 +333,12 @@ def test_candump_records_every_dbc_id_at_its_cycle_time(live_run):
         seen = [t for t in ticks[ident] if message.name != F12_MESSAGE or t < onset_tick - 1]
         gaps = Counter(b - a for a, b in zip(seen, seen[1:], strict=False))
         cycle = message.cycle_time // TICK_MS
-        assert gaps.most_common(1)[0][0] == cycle, (message.name, gaps)
-        if not message.name.startswith(F9_MESSAGE):  # F9 drops some of its two frames
-            assert set(gaps) <= {cycle - 1, cycle, cycle + 1}, (message.name, gaps)
+        if message.name.startswith(F9_MESSAGE):  # F9 drops some of its two frames
+            assert gaps.most_common(1)[0][0] == cycle, (message.name, gaps)
+            continue
+        # a frame counted a tick early moves two gaps by one each, never the whole span
+        assert set(gaps) <= {cycle - 1, cycle, cycle + 1}, (message.name, gaps)
+        assert abs(seen[-1] - seen[0] - cycle * (len(seen) - 1)) <= 1, (message.name, gaps)
     flood = [t for t in ticks[DBC.get_message_by_name(F12_MESSAGE).frame_id] if t >= onset_tick]
     assert len(flood) > 10 * (tick - onset_tick) * TICK_MS / 100  # over 10x its 100 ms cycle
 
