@@ -167,21 +167,33 @@ def coupling(X, layout, epoch: float | None = None) -> np.ndarray:
     no one time window shows but the whole run does. Over the run, (patterns, signals); with
     ``epoch``, from the start to the end of every epoch, (patterns, signals, epochs). Zeros
     without an acceleration block."""
+    return _per_epoch(X, layout, epoch, _coupling)
+
+
+def _per_epoch(X, layout, epoch: float | None, z_of) -> np.ndarray:
+    """The frame the coupling statistics share: the blocks, cut into whole epochs, given to
+    ``z_of(blocks, epochs, samples an epoch)``; zeros without an acceleration or reference
+    block; (patterns, signals) over the run, or (patterns, signals, epochs)."""
     b = blocks(np.asarray(X), layout)
-    r = b[RESIDUALS]
-    n, j, k = r.shape
+    n, j, k = b[RESIDUALS].shape
     per, e = (k, 1) if epoch is None else _epochs(k, epoch)
     if ACCELERATION not in b or REFERENCE not in b:
         z = np.zeros((n, j, e))
     else:
-        cut = e * per
-        a = b[ACCELERATION][:, :, :cut].astype(np.float64).reshape(n, 1, e, per)
-        var = noise_variance(b[REFERENCE], axis=2)[:, :, :cut]
-        wa = a / var.reshape(n, j, e, per)  # w a
-        num = np.einsum("njep,njep->nje", wa, r[:, :, :cut].reshape(n, j, e, per)).cumsum(axis=2)
-        den = np.sqrt(np.einsum("njep,nep->nje", wa, a[:, 0]).cumsum(axis=2))
-        z = np.where(den > 0, num / np.maximum(den, 1e-300), 0.0)
+        z = z_of(b, e, per)
     return z[:, :, 0] if epoch is None else z
+
+
+def _coupling(b, e: int, per: int) -> np.ndarray:
+    r = b[RESIDUALS]
+    n, j, _ = r.shape
+    cut = e * per
+    a = b[ACCELERATION][:, :, :cut].astype(np.float64).reshape(n, 1, e, per)
+    var = noise_variance(b[REFERENCE], axis=2)[:, :, :cut]
+    wa = a / var.reshape(n, j, e, per)  # w a
+    num = np.einsum("njep,njep->nje", wa, r[:, :, :cut].reshape(n, j, e, per)).cumsum(axis=2)
+    den = np.sqrt(np.einsum("njep,nep->nje", wa, a[:, 0]).cumsum(axis=2))
+    return np.where(den > 0, num / np.maximum(den, 1e-300), 0.0)
 
 
 def coupling_given_bias(X, layout, epoch: float | None = None) -> np.ndarray:
@@ -195,29 +207,25 @@ def coupling_given_bias(X, layout, epoch: float | None = None) -> np.ndarray:
     sensor bias (r = Delta ref) then couples to nothing, even on a signal that moves with the
     acceleration (a current, a torque); what the reference does not explain does. Shapes as
     `coupling`'s."""
-    b = blocks(np.asarray(X), layout)
-    r = b[RESIDUALS]
-    n, j, k = r.shape
-    per, e = (k, 1) if epoch is None else _epochs(k, epoch)
-    if ACCELERATION not in b or REFERENCE not in b:
-        z = np.zeros((n, j, e))
-    else:
-        cut = e * per
+    return _per_epoch(X, layout, epoch, _coupling_given_bias)
 
-        def cut_up(x):
-            return x[:, :, :cut].astype(np.float64).reshape(len(x), x.shape[1], e, per)
 
-        a, ref, rr = cut_up(b[ACCELERATION]), cut_up(b[REFERENCE]), cut_up(r)
-        w = 1.0 / cut_up(noise_variance(b[REFERENCE], axis=2))
+def _coupling_given_bias(b, e: int, per: int) -> np.ndarray:
+    cut = e * per
 
-        def total(u, v):
-            return np.einsum("njep,njep->nje", w * u, v).cumsum(axis=2)
+    def cut_up(x):
+        return x[:, :, :cut].astype(np.float64).reshape(len(x), x.shape[1], e, per)
 
-        a = np.broadcast_to(a, ref.shape)
-        A, B, C = total(ref, ref), total(ref, a), total(a, a)
-        det = np.maximum(A * C - B * B, 1e-6 * A * C + 1e-300)
-        z = (A * total(a, rr) - B * total(ref, rr)) / np.sqrt(np.maximum(A * det, 1e-300))
-    return z[:, :, 0] if epoch is None else z
+    a, ref, rr = cut_up(b[ACCELERATION]), cut_up(b[REFERENCE]), cut_up(b[RESIDUALS])
+    w = 1.0 / cut_up(noise_variance(b[REFERENCE], axis=2))
+
+    def total(u, v):
+        return np.einsum("njep,njep->nje", w * u, v).cumsum(axis=2)
+
+    a = np.broadcast_to(a, ref.shape)
+    A, B, C = total(ref, ref), total(ref, a), total(a, a)
+    det = np.maximum(A * C - B * B, 1e-6 * A * C + 1e-300)
+    return (A * total(a, rr) - B * total(ref, rr)) / np.sqrt(np.maximum(A * det, 1e-300))
 
 
 class Coupling(PatternTransform):
