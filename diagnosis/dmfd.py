@@ -21,7 +21,7 @@ import numpy as np
 from scipy import sparse
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from diagnosis.outcomes import EPOCH, TestClassifier, from_detection
+from diagnosis.outcomes import EPOCH, TestBank, TestClassifier, from_detection
 
 CLIP = 1e-3
 
@@ -235,7 +235,12 @@ class DMFDClassifier(TestClassifier):
     Learned from the training patterns: each test's threshold (nominal patterns), its false
     alarm rate F_j (nominal epochs), Pd_ij (the epochs of class i from its detection on),
     d_ij = 1 where Pd_ij > F_j + ``delta``, and Pf_ij such that the noisy OR of the absent
-    faults reproduces F_j. Pa = 1 / epochs; Pv and the prior are ``pv`` and ``prior``."""
+    faults reproduces F_j; a missing outcome (`TestBank`'s ``resolve``) counts in none of
+    them and weighs nothing in the inference. Pa = 1 / epochs; Pv and the prior are ``pv``
+    and ``prior``. ``signed``, ``resolve`` and ``hold`` are `TestBank`'s: by default the
+    coupling's size, not its sign, the bias tests missing where a bias cannot show, and
+    the counter tests held once failed, so that what is learned on one drive cycle holds on
+    another."""
 
     def __init__(
         self,
@@ -246,7 +251,10 @@ class DMFDClassifier(TestClassifier):
         pv=1e-3,
         prior=1e-3,
         subgradient_steps=20,
-        coupling=True,
+        coupling="given-bias",
+        signed=False,
+        resolve=1.0,
+        hold=True,
     ):
         self.layout = layout
         self.epoch = epoch
@@ -258,22 +266,32 @@ class DMFDClassifier(TestClassifier):
         # (seed 100): 99.3 % in 1.6 ms a pattern, as many as with 100 steps in 6.6 ms
         self.subgradient_steps = subgradient_steps
         # the acceleration-coupling tests too (`diagnosis.outcomes`): True, or "given-bias"
-        # for the coupling with each residual's relative bias taken out
+        # for the coupling with each residual's relative bias taken out. The defaults of
+        # these four were chosen on Profiles 1 and 2 alone (`benchmarks/unseen.py --choose`)
         self.coupling = coupling
+        self.signed = signed
+        self.resolve = resolve
+        self.hold = hold
+
+    def _test_bank(self) -> TestBank:
+        options = (self.coupling, self.signed, self.resolve, self.hold)
+        return TestBank(self.layout, self.epoch, self.margin, *options)
 
     def fit(self, X, y):
         X, y, o = self._fit_tests(X, y)
         base = self.nominal_
         self.faults_ = self.classes_[self.classes_ != base]
-        nominal = o[y == base]
-        n_nom = nominal.shape[0] * nominal.shape[2]
-        F = (nominal.sum(axis=(0, 2)) + 1) / (n_nom + 2)
-        after = from_detection(o)
+        failed, seen = o == 1, o >= 0
+        nominal = y == base
+        F = (failed[nominal].sum(axis=(0, 2)) + 1) / (seen[nominal].sum(axis=(0, 2)) + 2)
+        after = from_detection(o)[:, None, :]
         Pd = np.array(
-            [(o[y == f] * after[y == f][:, None, :]).sum(axis=(0, 2)) + 1 for f in self.faults_]
+            [
+                ((failed & after)[y == f].sum(axis=(0, 2)) + 1)
+                / ((seen & after)[y == f].sum(axis=(0, 2)) + 2)
+                for f in self.faults_
+            ]
         ).reshape(len(self.faults_), o.shape[1])
-        epochs = np.array([after[y == f].sum() for f in self.faults_]).reshape(-1, 1)
-        Pd = Pd / (epochs + 2)
         D = Pd > F[None, :] + self.delta
         n_j = np.maximum(D.sum(axis=0), 1)
         Pf = np.broadcast_to(1 - (1 - F) ** (1 / n_j), D.shape)
@@ -312,7 +330,7 @@ class DMFDClassifier(TestClassifier):
                 out.append(self.nominal_)
                 continue
             first = np.where(active > 0, np.argmax(x, axis=1), x.shape[1])
-            explained = ((D @ o) * x).sum(axis=1)
+            explained = ((D @ (o == 1)) * x).sum(axis=1)
             out.append(self.faults_[np.lexsort((-explained, first, -active))[0]])
         return np.array(out, dtype=self.classes_.dtype)
 

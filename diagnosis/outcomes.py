@@ -33,7 +33,7 @@ from diagnosis.features import (
     PatternTransform,
     blocks,
 )
-from diagnosis.residuals import noise_variance
+from diagnosis.residuals import DELTA, noise_variance
 
 EPOCH = 50.0  # s
 
@@ -87,13 +87,39 @@ def statistics(X, layout, epoch: float = EPOCH) -> tuple[np.ndarray, list[str]]:
 
 class TestBank(BaseEstimator):
     """Learns each test's nominal centre and threshold from the nominal training patterns
-    (label 0) and turns statistics into pass/fail outcomes."""
+    (label 0) and turns statistics into pass/fail outcomes.
 
-    def __init__(self, layout=None, epoch=EPOCH, margin=0.25, coupling=False):
+    Three options for reasoning that must carry over to driving training never saw (DMFD's):
+    - ``signed=False``: a coupling test fails on the size of the coupling, |z| too high, not
+      on its sign. A fault that changes the car's dynamics (F8) couples one way on every
+      cycle, but a sensor fault's closed-loop effects on the other signals couple one way on
+      one drive cycle and the other way on the next.
+    - ``resolve``: a signal's relative-bias tests are missing (-1), neither passed nor failed,
+      in an epoch where the bias estimate's noise, its standard error
+      sqrt(sum(s^2 ref^2)) / sum(ref^2), is above ``resolve`` x `DELTA`: a bias in proportion
+      to a signal that is (nearly) zero is not there to see, as an engine speed sensor's bias
+      while the engine is off; a pass there says nothing about the sensor.
+    - ``hold``: an alive-counter test, once failed, stays failed: old or lost data shows in
+      the counters once, at the onset, and the message stays suspect after it.
+    """
+
+    def __init__(
+        self,
+        layout=None,
+        epoch=EPOCH,
+        margin=0.25,
+        coupling=False,
+        signed=True,
+        resolve=None,
+        hold=False,
+    ):
         self.layout = layout
         self.epoch = epoch
         self.margin = margin
         self.coupling = coupling
+        self.signed = signed
+        self.resolve = resolve
+        self.hold = hold
 
     def statistics(self, X) -> tuple[np.ndarray, list[str]]:
         s, kinds = statistics(X, self.layout, self.epoch)
@@ -101,7 +127,9 @@ class TestBank(BaseEstimator):
             return s, kinds
         given = self.coupling == "given-bias"
         z = (coupling_given_bias if given else coupling)(X, self.layout, self.epoch)
-        return np.concatenate([s, z], axis=1), kinds + ["both"] * z.shape[1]
+        if self.signed:
+            return np.concatenate([s, z], axis=1), kinds + ["both"] * z.shape[1]
+        return np.concatenate([s, np.abs(z)], axis=1), kinds + ["high"] * z.shape[1]
 
     def fit(self, X, y):
         s, self.kinds_ = self.statistics(X)
@@ -117,8 +145,9 @@ class TestBank(BaseEstimator):
         return self
 
     def outcomes(self, X) -> np.ndarray:
-        """(patterns, tests, epochs) of 0/1; a two-sided statistic gives two tests, high
-        then low, so there are more tests than statistics."""
+        """(patterns, tests, epochs) of 0/1 (and -1, missing, with ``resolve``); a two-sided
+        statistic gives two tests, high then low, so there are more tests than statistics.
+        The relative-bias tests come first, two for each signal."""
         s, _ = self.statistics(X)
         d = s - self.center_[None, :, None]
         th = self.threshold_[None, :, None]
@@ -128,13 +157,36 @@ class TestBank(BaseEstimator):
                 tests.append(d[:, i] > th[:, i])
             if kind in ("both", "low"):
                 tests.append(d[:, i] < -th[:, i])
-        return np.stack(tests, axis=1).astype(np.int8)
+        o = np.stack(tests, axis=1).astype(np.int8)
+        if self.hold:
+            o[:, self.events_] = np.maximum.accumulate(o[:, self.events_], axis=2)
+        if self.resolve is not None:
+            blind = bias_unresolved(X, self.layout, self.epoch, self.resolve * DELTA)
+            j = blind.shape[1]
+            o[:, 0 : 2 * j : 2][blind] = -1
+            o[:, 1 : 2 * j : 2][blind] = -1
+        return o
+
+
+def bias_unresolved(X, layout, epoch: float, bias: float) -> np.ndarray:
+    """(patterns, signals, epochs): True where an epoch's relative-bias estimate of a signal
+    has a noise standard error above ``bias`` (or the signal is zero throughout)."""
+    b = blocks(np.asarray(X), layout)
+    ref = b.get(REFERENCE, np.ones_like(b[RESIDUALS]))
+    n, j, k = ref.shape
+    per, e = _epochs(k, epoch)
+    cut = e * per
+    fr = ref[:, :, :cut].astype(np.float64).reshape(n, j, e, per)
+    var = noise_variance(ref, axis=2)[:, :, :cut].reshape(n, j, e, per)
+    power = np.einsum("njek,njek->nje", fr, fr)
+    spread = np.sqrt(np.einsum("njek,njek,njek->nje", var, fr, fr))
+    return (power <= 1e-12) | (spread > bias * np.maximum(power, 1e-300))
 
 
 def from_detection(o: np.ndarray) -> np.ndarray:
     """(patterns, tests, epochs) outcomes -> (patterns, epochs): True from the first epoch in
     which any test failed (the detection) on."""
-    any_fail = o.any(axis=1)
+    any_fail = (o == 1).any(axis=1)
     first = np.where(any_fail.any(axis=1), np.argmax(any_fail, axis=1), o.shape[2])
     return np.arange(o.shape[2])[None, :] >= first[:, None]
 
@@ -255,9 +307,12 @@ class TestClassifier(ClassifierMixin, BaseEstimator):
         X, y = validate_data(self, X, y, reset=True)
         self.classes_ = unique_labels(y)
         self.nominal_ = 0 if 0 in self.classes_ else self.classes_[0]
-        self.tests_ = TestBank(self.layout, self.epoch, self.margin, self.coupling)
+        self.tests_ = self._test_bank()
         self.tests_.fit(X, np.where(y == self.nominal_, 0, 1))
         return X, y, self.tests_.outcomes(X)
+
+    def _test_bank(self) -> TestBank:
+        return TestBank(self.layout, self.epoch, self.margin, self.coupling)
 
     def predict(self, X):
         check_is_fitted(self, "tests_")

@@ -36,6 +36,8 @@ def log_posterior(x, obs, D, Pd, Pf, pa=0.2, pv=0.05, pi=0.1):
         for a, b in itertools.pairwise(row):
             total += np.log({(0, 0): 1 - pa, (0, 1): pa, (1, 0): pv, (1, 1): 1 - pv}[(a, b)])
     for j, k in np.ndindex(obs.shape):
+        if obs[j, k] < 0:
+            continue  # missing: no evidence either way
         p0 = np.prod(
             [(1 - Pd[i, j]) if x[i, k] else (1 - Pf[i, j]) for i in range(len(x)) if D[i, j]]
         )
@@ -57,6 +59,17 @@ def test_the_objective_is_the_models_log_posterior():
         model, obs, (D, Pd, Pf) = instance(rng)
         x = (rng.random((3, 4)) < 0.4).astype(np.int8)
         assert primal(model, obs, x) == pytest.approx(log_posterior(x, obs, D, Pd, Pf))
+
+
+def test_a_missing_outcome_weighs_nothing_and_the_solution_stays_exact():
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        model, obs, (D, Pd, Pf) = instance(rng)
+        obs[rng.random(obs.shape) < 0.3] = -1
+        x = (rng.random((3, 4)) < 0.4).astype(np.int8)
+        assert primal(model, obs, x) == pytest.approx(log_posterior(x, obs, D, Pd, Pf))
+        sol = solve(model, obs)
+        assert sol.primal == pytest.approx(best(model, obs), abs=1e-9)
 
 
 def test_weak_duality_and_exact_solutions_on_small_instances():

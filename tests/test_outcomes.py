@@ -116,3 +116,67 @@ def test_given_its_bias_a_sensor_bias_couples_to_nothing_and_a_moving_residual_s
     assert by_epoch.shape == (1, 2, 3) and by_epoch[0, 1, -1] == pytest.approx(
         outcomes.coupling_given_bias(moving, layout)[0, 1], rel=1e-6
     )
+
+
+def _bank_rows(k=2000, seed=5):
+    """Two signals on one reference: the first moves with the acceleration, the second is
+    zero (an engine that is off) for the first half of the run."""
+    rng = np.random.default_rng(seed)
+    a = np.sin(np.arange(k) / 40.0)
+    second = np.where(np.arange(k) < k // 2, 0.0, 20 + 5 * np.cos(np.arange(k) / 7.0))
+    ref = np.stack([50 + 40 * a, second], axis=1)
+    layout = ((RESIDUALS, 2, k), (REFERENCE, 2, k), (ACCELERATION, 1, k))
+
+    def row(residual):
+        parts = {RESIDUALS: residual.T[None], REFERENCE: ref.T[None], ACCELERATION: a[None, None]}
+        return rows(parts, layout)
+
+    return ref, a, layout, row, rng
+
+
+def test_an_unsigned_coupling_test_fails_on_either_sign_and_a_signed_one_on_its_own_side():
+    ref, a, layout, row, rng = _bank_rows()
+    nominal = np.vstack([row(noise_copy(ref, rng) - ref) for _ in range(20)])
+    y = np.zeros(len(nominal))
+    kw = dict(epoch=50.0, coupling="given-bias")
+    signed = outcomes.TestBank(layout, **kw).fit(nominal, y)
+    size = outcomes.TestBank(layout, signed=False, **kw).fit(nominal, y)
+    n_plain = outcomes.TestBank(layout, epoch=50.0).fit(nominal, y).outcomes(nominal).shape[1]
+    for sign in (1.0, -1.0):
+        x = row(noise_copy(ref, rng) - ref + sign * 0.5 * a[:, None])
+        o_signed, o_size = signed.outcomes(x)[0, n_plain:], size.outcomes(x)[0, n_plain:]
+        assert o_size.shape[0] == 2 and o_signed.shape[0] == 4  # |z| high; z high, z low
+        assert o_size[:, -1].all()  # either sign fails the size test of both signals
+        side = 0 if sign > 0 else 1
+        assert o_signed[side::2, -1].all() and not o_signed[1 - side :: 2].any()
+    assert not size.outcomes(nominal).any() and not signed.outcomes(nominal).any()
+
+
+def test_a_bias_test_is_missing_where_its_signal_is_zero_and_seen_where_it_is_not():
+    ref, a, layout, row, rng = _bank_rows()
+    nominal = np.vstack([row(noise_copy(ref, rng) - ref) for _ in range(20)])
+    bank = outcomes.TestBank(layout, epoch=50.0, resolve=1.0).fit(nominal, np.zeros(20))
+    biased = row(noise_copy(ref, rng) - ref + 0.2 * ref)  # both sensors read 20 % high
+    o = bank.outcomes(biased)[0]
+    blind = outcomes.bias_unresolved(biased, layout, 50.0, 0.05)[0]
+    assert blind.shape == (2, 4) and not blind[0].any()
+    assert blind[1, :2].all() and not blind[1, 2:].any()  # the second is off, then on
+    assert (o[2:4, :2] == -1).all()  # its two bias tests are missing while it is off
+    assert o[0, :].all() and o[2, 2:].all()  # and fail, "too high", where it shows
+    plain = outcomes.TestBank(layout, epoch=50.0).fit(nominal, np.zeros(20)).outcomes(biased)[0]
+    assert (plain[2:4, :2] == 0).all()  # without resolve: passed, as if the sensor were fine
+    assert (o >= 0).sum() == (plain >= 0).sum() - 4
+
+
+def test_a_held_counter_test_stays_failed_after_the_epoch_it_failed_in():
+    k, m = 1000, 1
+    layout = ((RESIDUALS, 1, k), (outcomes.RATES, m, 100), (outcomes.COUNTERS, m, 100))
+    rates = np.full((3, m, 100), 10.0)
+    counters = np.zeros((3, m, 100))
+    x_nom = np.hstack([np.zeros((3, k)), rates.reshape(3, -1), counters.reshape(3, -1)])
+    counters[:, 0, 42] = 1  # one alarm, at an onset in the fifth of ten epochs
+    x = np.hstack([np.zeros((3, k)), rates.reshape(3, -1), counters.reshape(3, -1)])
+    for hold, expected in ((False, [0, 0, 0, 0, 1, 0, 0, 0, 0, 0]), (True, [0] * 4 + [1] * 6)):
+        bank = outcomes.TestBank(layout, epoch=10.0, hold=hold).fit(x_nom, np.zeros(3))
+        o = bank.outcomes(x)
+        assert o[:, bank.events_].tolist() == [[expected]] * 3
