@@ -70,7 +70,7 @@ def main() -> None:
         print(f"  {name:34s} {best(args.repeat, f) / n * 1e3:10.3f}")
     print(
         f"  DMFD: {outcomes.shape[1]} tests x {outcomes.shape[2]} epochs, "
-        f"{outcomes.sum() / n:.0f} failed outcomes a pattern"
+        f"{(outcomes == 1).sum() / n:.0f} failed outcomes a pattern"
     )
 
 
