@@ -176,10 +176,10 @@ def bias_unresolved(X, layout, epoch: float, bias: float) -> np.ndarray:
     n, j, k = ref.shape
     per, e = _epochs(k, epoch)
     cut = e * per
-    fr = ref[:, :, :cut].astype(np.float64).reshape(n, j, e, per)
+    square = np.square(ref[:, :, :cut], dtype=np.float64).reshape(n, j, e, per)
     var = noise_variance(ref, axis=2)[:, :, :cut].reshape(n, j, e, per)
-    power = np.einsum("njek,njek->nje", fr, fr)
-    spread = np.sqrt(np.einsum("njek,njek,njek->nje", var, fr, fr))
+    power = square.sum(axis=3)
+    spread = np.sqrt(np.einsum("njek,njek->nje", var, square))
     return (power <= 1e-12) | (spread > bias * np.maximum(power, 1e-300))
 
 
@@ -266,18 +266,20 @@ def _coupling_given_bias(b, e: int, per: int) -> np.ndarray:
     cut = e * per
 
     def cut_up(x):
-        return x[:, :, :cut].astype(np.float64).reshape(len(x), x.shape[1], e, per)
+        return x[:, :, :cut].reshape(len(x), x.shape[1], e, per)
 
     a, ref, rr = cut_up(b[ACCELERATION]), cut_up(b[REFERENCE]), cut_up(b[RESIDUALS])
-    w = 1.0 / cut_up(noise_variance(b[REFERENCE], axis=2))
+    w = cut_up(noise_variance(b[REFERENCE], axis=2)).astype(np.float64)
+    np.divide(1.0, w, out=w)
+    wref = w * ref  # the two weighted regressors, each made once
+    wa = w * a
 
-    def total(u, v):
-        return np.einsum("njep,njep->nje", w * u, v).cumsum(axis=2)
+    def total(u, v, spec="njep,njep->nje"):
+        return np.einsum(spec, u, v, dtype=np.float64).cumsum(axis=2)
 
-    a = np.broadcast_to(a, ref.shape)
-    A, B, C = total(ref, ref), total(ref, a), total(a, a)
+    A, B, C = total(wref, ref), total(wref, a, "njep,nxep->nje"), total(wa, a, "njep,nxep->nje")
     det = np.maximum(A * C - B * B, 1e-6 * A * C + 1e-300)
-    return (A * total(a, rr) - B * total(ref, rr)) / np.sqrt(np.maximum(A * det, 1e-300))
+    return (A * total(wa, rr) - B * total(wref, rr)) / np.sqrt(np.maximum(A * det, 1e-300))
 
 
 class Coupling(PatternTransform):
