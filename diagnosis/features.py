@@ -21,11 +21,10 @@ from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from cosim.measurement import SAMPLE_PERIOD as PERIOD
-from diagnosis.residuals import noise_scale
+from diagnosis.residuals import SPEED, acceleration, noise_scale
 
 RESIDUALS, RATES, COUNTERS, REFERENCE = "residuals", "rates", "counters", "reference"
 ACCELERATION = "acceleration"
-SPEED = "Vehicle_Speed"  # the signal whose reference gives the drive cycle's acceleration
 #: the paper's method 2: the detail coefficients of a db2 wavelet transform at level 6
 WAVELET, LEVEL = "db2", 6
 
@@ -36,11 +35,6 @@ def layout_of(ds) -> tuple[tuple[str, int, int], ...]:
     _, m, w = ds.rates.shape
     out = ((RESIDUALS, j, k), (RATES, m, w), (COUNTERS, m, w), (REFERENCE, j, k))
     return out + ((ACCELERATION, 1, k),) if SPEED in ds.signals else out
-
-
-def acceleration(ref: np.ndarray, signals) -> np.ndarray:
-    """The reference vehicle's acceleration (m/s^2) from references (..., samples, signals)."""
-    return np.gradient(ref[..., list(signals).index(SPEED)], PERIOD, axis=-1)
 
 
 def rows(parts: dict[str, np.ndarray], layout) -> np.ndarray:

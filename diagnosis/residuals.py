@@ -41,6 +41,19 @@ that shows only while a signal is small (F2 at standstill, F8 in the torques nea
 H_i is learned from the same nominal patterns as T_i: ``CUSUM_MARGIN`` times the largest
 max(G+, G-) there, plus one. (The largest of a CUSUM over a run has an exponential tail, so
 its margin is wider than eq. (26)'s.)
+
+A third test, for a fault that changes the car's dynamics rather than a reading (heavier
+wheels, F8): every torque then needs a little more while the car speeds up and gives it back
+while it slows down, a residual with the sign of the reference acceleration a that a bias
+test sums only while it keeps one sign. Per signal, the generalised likelihood ratio of a
+coupling r = gamma a + noise over the last W samples, gamma unknown, is z^2 / 2 with
+
+    z_ik = sum_{j=k-W+1..k} w_ij r_ij a_j / sqrt(sum_{j=k-W+1..k} w_ij a_j^2),
+
+w = 1 / s'^2 at the CUSUM's low floor; the test takes the largest |z| over windows W of 5 to
+160 s (``COUPLING_WINDOWS``), each from the first sample it is full, and raises an alarm when
+it passes the signal's threshold C_i: ``COUPLING_MARGIN`` times the largest over the same
+nominal patterns as T_i and H_i, plus one. On nominal noise z is about N(0, 1) on any cycle.
 """
 
 from __future__ import annotations
@@ -49,7 +62,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cosim.measurement import NOISE_SCALE, NOISE_VARIANCE
+from cosim.measurement import NOISE_SCALE, NOISE_VARIANCE, SAMPLE_PERIOD
 
 WINDOW = 50  # L of eq. (26): the sum runs over L + 1 samples
 FLOOR = 0.01  # the noise scale's floor, a share of the signal's largest |reference|
@@ -60,6 +73,16 @@ MARGIN = 1.25  # the threshold over the largest nominal S
 DELTA = 0.05
 CUSUM_FLOORS = (1e-3, 1e-5)
 CUSUM_MARGIN = 1.75
+#: The coupling test: its windows (samples), the floor of its noise scale, its margin.
+COUPLING_WINDOWS = (50, 100, 200, 400, 800, 1600)
+COUPLING_FLOOR = 1e-5
+COUPLING_MARGIN = 1.25
+SPEED = "Vehicle_Speed"  # the signal whose reference gives the drive cycle's acceleration
+
+
+def acceleration(ref: np.ndarray, signals) -> np.ndarray:
+    """The reference vehicle's acceleration (m/s^2) from references (..., samples, signals)."""
+    return np.gradient(ref[..., list(signals).index(SPEED)], SAMPLE_PERIOD, axis=-1)
 
 
 def noise_variance(ref: np.ndarray, axis: int = 0, floor: float = FLOOR) -> np.ndarray:
@@ -158,22 +181,59 @@ def learn_cusum(
     return margin * peak + 1.0
 
 
+def coupling_weights(ref: np.ndarray) -> np.ndarray:
+    """w = 1 / s'^2 of the coupling test, every sample and signal of a reference."""
+    return 1.0 / noise_variance(np.asarray(ref, np.float64), floor=COUPLING_FLOOR)
+
+
+def coupling_glr(
+    residuals: np.ndarray, ref: np.ndarray, accel: np.ndarray, windows=COUPLING_WINDOWS
+) -> np.ndarray:
+    """The coupling test's statistic, max over ``windows`` of |z|, for every sample and signal
+    of a run's residuals (samples x signals); 0 where no window is full yet."""
+    n = min(len(residuals), len(ref), len(accel))
+    w, a = coupling_weights(ref)[:n], np.asarray(accel, np.float64)[:n, None]
+    num = np.cumsum(w * residuals[:n] * a, axis=0)
+    den = np.cumsum(w * a * a, axis=0)
+    out = np.zeros(num.shape)
+    for width in windows:
+        if width > n:
+            continue
+        top, bottom = num[width - 1 :].copy(), den[width - 1 :].copy()
+        top[1:] -= num[: n - width]
+        bottom[1:] -= den[: n - width]
+        z = np.abs(top) / np.sqrt(np.maximum(bottom, 1e-300))
+        np.maximum(out[width - 1 :], z, out=out[width - 1 :])
+    return out
+
+
+def learn_coupling(
+    ref: np.ndarray, accel: np.ndarray, nominal: list[np.ndarray], margin: float = COUPLING_MARGIN
+) -> np.ndarray:
+    """C: ``margin`` times the largest coupling statistic of each signal over nominal patterns
+    (their signals), plus one."""
+    peak = np.max([coupling_glr(x[: len(ref)] - ref, ref, accel).max(axis=0) for x in nominal], 0)
+    return margin * peak + 1.0
+
+
 @dataclass(frozen=True)
 class Thresholds:
     """The residual tests' thresholds: T_i of eq. (26) per signal, H of the CUSUM per noise
-    floor and signal."""
+    floor and signal, and C_i of the coupling test per signal (None: no coupling test)."""
 
     sums: np.ndarray
     cusum: np.ndarray
+    coupling: np.ndarray | None = None
 
     def to_json(self) -> dict:
-        return {"sums": self.sums.tolist(), "cusum": self.cusum.tolist()}
+        d = {"sums": self.sums.tolist(), "cusum": self.cusum.tolist()}
+        return d if self.coupling is None else d | {"coupling": self.coupling.tolist()}
 
     @classmethod
     def from_json(cls, d) -> Thresholds:
-        return cls(
-            np.asarray(d["sums"], float), np.asarray(d["cusum"], float).reshape(-1, len(d["sums"]))
-        )
+        coupling = None if d.get("coupling") is None else np.asarray(d["coupling"], float)
+        cusum = np.asarray(d["cusum"], float).reshape(-1, len(d["sums"]))
+        return cls(np.asarray(d["sums"], float), cusum, coupling)
 
 
 def learn_both(
@@ -181,9 +241,13 @@ def learn_both(
     nominal: list[np.ndarray],
     margin: float = MARGIN,
     cusum_margin: float = CUSUM_MARGIN,
+    accel: np.ndarray | None = None,
 ) -> Thresholds:
-    """Both tests' thresholds from the same nominal patterns."""
-    return Thresholds(learn(ref, nominal, margin), learn_cusum(ref, nominal, cusum_margin))
+    """The tests' thresholds from the same nominal patterns: eq. (26)'s and the CUSUM's, and
+    with the reference's ``accel``, the coupling test's."""
+    coupling = None if accel is None else learn_coupling(ref, accel, nominal)
+    sums, h = learn(ref, nominal, margin), learn_cusum(ref, nominal, cusum_margin)
+    return Thresholds(sums, h, coupling)
 
 
 class Cusum:
@@ -200,3 +264,33 @@ class Cusum:
         self.up = np.maximum(self.up + (z - self.k), 0.0)
         self.down = np.maximum(self.down + (-z - self.k), 0.0)
         return np.maximum(self.up, self.down)
+
+
+class CouplingGLR:
+    """The coupling test one sample at a time, as on the bus: `step` takes a sample's
+    residuals (signals) and returns the values `coupling_glr` finds over a whole run."""
+
+    def __init__(self, ref: np.ndarray, accel: np.ndarray, windows=COUPLING_WINDOWS):
+        self.w, self.a = coupling_weights(ref), np.asarray(accel, np.float64)
+        self.windows = windows
+        size = max(windows) + 1
+        self.num = np.zeros((size, ref.shape[1]))  # running sums, the last ``size`` of them
+        self.den = np.zeros((size, ref.shape[1]))
+        self.k = -1
+
+    def step(self, r: np.ndarray) -> np.ndarray:
+        k, size = self.k + 1, len(self.num)
+        w, a = self.w[k], self.a[k]
+        self.num[k % size] = self.num[(k - 1) % size] + w * r * a
+        self.den[k % size] = self.den[(k - 1) % size] + w * a * a
+        self.k = k
+        out = np.zeros(len(r))
+        for width in self.windows:
+            if k < width - 1:
+                continue
+            top, bottom = self.num[k % size].copy(), self.den[k % size].copy()
+            if k >= width:
+                top -= self.num[(k - width) % size]
+                bottom -= self.den[(k - width) % size]
+            np.maximum(out, np.abs(top) / np.sqrt(np.maximum(bottom, 1e-300)), out=out)
+        return out

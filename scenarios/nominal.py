@@ -27,6 +27,9 @@ from cosim.runfolder import sha256
 from cosim.timedbus import DEFAULT_BITRATE
 from diagnosis.online.monitor import BusMonitor
 from diagnosis.residuals import (
+    COUPLING_FLOOR,
+    COUPLING_MARGIN,
+    COUPLING_WINDOWS,
     CUSUM_FLOORS,
     CUSUM_MARGIN,
     DELTA,
@@ -34,6 +37,7 @@ from diagnosis.residuals import (
     MARGIN,
     WINDOW,
     Thresholds,
+    acceleration,
     learn_both,
 )
 from plant.build import fmu_path
@@ -154,14 +158,18 @@ def reference(scenario: Scenario) -> np.ndarray:
 
 
 def residual_thresholds(scenario: Scenario, copies: bool = True) -> Thresholds:
-    """The thresholds of a scenario's residual tests (T_i of eq. 26, H_i of the CUSUM),
-    learned from nominal patterns of the kind the tests will see: with ``copies``, noise
-    copies of the reference (the data set's patterns, ``LEARN_COPIES`` of them); else nominal
-    runs of the scenario as it is, with the sensor noise in the loop if it has any
-    (``LEARN_RUNS`` seeds), or the reference itself if not."""
+    """The thresholds of a scenario's residual tests (T_i of eq. 26, H_i of the CUSUM, C_i of
+    the coupling test), learned from nominal patterns of the kind the tests will see: with
+    ``copies``, noise copies of the reference (the data set's patterns, ``LEARN_COPIES`` of
+    them); else nominal runs of the scenario as it is, with the sensor noise in the loop if it
+    has any (``LEARN_RUNS`` seeds), or the reference itself if not. With the noise in the
+    loop there is no coupling test: the car's wandering from the reference moves with the
+    acceleration too, and its margin there has not been measured."""
     kind = "copies" if copies else ("loop" if scenario.noise else "clean")
     margins = LOOP_MARGINS if kind == "loop" else (MARGIN, CUSUM_MARGIN)
     spec = (WINDOW, FLOOR, *margins, DELTA, CUSUM_FLOORS, kind, LEARN_SEED)
+    if kind != "loop":
+        spec += (COUPLING_WINDOWS, COUPLING_FLOOR, COUPLING_MARGIN)
     spec += {"copies": (LEARN_COPIES,), "loop": (LEARN_RUNS,), "clean": ()}[kind]
     path = _path("residuals", "thresholds", key(scenario, "thresholds", *spec), ".json")
     found = _read_json(path)
@@ -177,7 +185,9 @@ def residual_thresholds(scenario: Scenario, copies: bool = True) -> Thresholds:
         ]
     else:
         nominal = [ref]
-    found = learn_both(ref, nominal, *margins)
+    names = [name for _, name, _ in load_file(scenario.dbc).monitored_signals()]
+    accel = None if kind == "loop" else acceleration(ref, names)
+    found = learn_both(ref, nominal, *margins, accel=accel)
     with atomic_write(path) as f:
         json.dump(found.to_json(), f)
     return found

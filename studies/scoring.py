@@ -6,7 +6,9 @@ An alarm is any test of the monitor: message rate, alive counter, timeout (raise
 of the pattern's run), the residual test of eq. (26) and the CUSUM beside it (each time a
 signal's statistic passes its threshold, on the pattern's own signals, so on every noise
 copy anew). Three sets are scored: the paper's (eq. 26 and the bus monitor), the CUSUM with
-the bus monitor, and every test (the first alarm of either residual test or the bus)."""
+the bus monitor, and every test (the first alarm of either residual test or the bus). The
+coupling test (`diagnosis.residuals.coupling_glr`) counts with the CUSUM: the two sequential
+tests."""
 
 from __future__ import annotations
 
@@ -15,13 +17,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from diagnosis.residuals import Thresholds, cusum_over, statistic
+from diagnosis.residuals import Thresholds, acceleration, coupling_glr, cusum_over, statistic
 from studies.dataset import Dataset
 
 #: The sets of tests scored, by the residual tests they hold (all hold the bus monitor's).
-SETS = {"eq26": ("residual",), "cusum": ("cusum",), "either": ("residual", "cusum")}
-HEADS = {"eq26": "eq. (26) + bus", "cusum": "CUSUM + bus", "either": "either + bus"}
-RESIDUAL_TESTS = ("residual", "cusum")
+SETS = {
+    "eq26": ("residual",),
+    "cusum": ("cusum", "coupling"),
+    "either": ("residual", "cusum", "coupling"),
+}
+HEADS = {"eq26": "eq. (26) + bus", "cusum": "CUSUM, GLR + bus", "either": "either + bus"}
+RESIDUAL_TESTS = ("residual", "cusum", "coupling")
 
 
 @dataclass
@@ -56,6 +62,9 @@ def pattern_alarms(ds: Dataset, p: int, thresholds: Thresholds) -> list[tuple]:
     r = ds.X[p].T
     alarms = residual_alarms(statistic(r, ref), thresholds.sums, ds.period, ds.signals)
     alarms += rising_alarms(cusum_over(r, ref, thresholds.cusum), ds.period, ds.signals, "cusum")
+    if thresholds.coupling is not None:
+        z = coupling_glr(r, ref, acceleration(ref, ds.signals))
+        alarms += rising_alarms(z > thresholds.coupling, ds.period, ds.signals, "coupling")
     alarms += [(a["time"], a["test"], a["message"]) for a in ds.alarms(p)]
     return sorted(alarms)
 

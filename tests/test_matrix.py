@@ -193,7 +193,7 @@ def test_rbs_matrix_scores_detection_and_draws_the_figures(tmp_path):
         found = {f: d[tests]["detected"] for f, d in detection["faults"].items()}
         assert found == {"F2": 2, "F9": 2, "F12": 2}, tests
         assert detection[tests]["nominal_patterns_with_alarm"] == 0
-    assert "CUSUM + bus" in out.stdout
+    assert "CUSUM, GLR + bus" in out.stdout
     assert "X: 8 x 25 x 401" in out.stdout
     for name in ("fig13_message_rate_histogram", "fig14_residual_F2", "fig15_message_rate_F12"):
         assert (tmp_path / "figures" / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -78,6 +78,25 @@ def test_the_cusum_is_pages_recursion_and_its_drift_half_the_bias():
         assert np.maximum(up, down) == pytest.approx(steps[k, 0])
 
 
+def test_the_coupling_test_is_the_glr_of_its_windows_online_as_offline():
+    rng = np.random.default_rng(4)
+    ref = 10.0 + rng.random((2000, 3))
+    a = np.sin(np.arange(2000) / 30.0)
+    r = rng.standard_normal((2000, 3)) * 0.05
+    online = R.CouplingGLR(ref, a)
+    assert R.coupling_glr(r, ref, a) == pytest.approx(np.array([online.step(x) for x in r]))
+    w, k, best = R.coupling_weights(ref), 1500, np.zeros(3)
+    for width in R.COUPLING_WINDOWS:  # written out: |sum w r a| / sqrt(sum w a^2) of each
+        if width <= k + 1:
+            s = slice(k - width + 1, k + 1)
+            num = (w[s] * r[s] * a[s, None]).sum(axis=0)
+            best = np.maximum(best, np.abs(num) / np.sqrt((w[s] * a[s, None] ** 2).sum(axis=0)))
+    assert R.coupling_glr(r, ref, a)[k] == pytest.approx(best)
+    assert (R.coupling_glr(r, ref, a)[: min(R.COUPLING_WINDOWS) - 1] == 0).all()
+    coupled = r + 0.02 * a[:, None] * ref  # a residual that moves with the acceleration
+    assert R.coupling_glr(coupled, ref, a)[-1].min() > 3 * R.coupling_glr(r, ref, a).max()
+
+
 def test_the_online_monitor_raises_what_the_offline_test_finds(short):
     ref, th = reference(short), residual_thresholds(short)
     scenario = short.replace(faults=["F7:onset=30"], noise=False, duration=60.0)
@@ -86,9 +105,11 @@ def test_the_online_monitor_raises_what_the_offline_test_finds(short):
     r = result.signals - ref[: len(result.signals)]
     offline = residual_alarms(R.statistic(r, ref), th.sums, 0.1, NAMES)
     offline += rising_alarms(R.cusum_over(r, ref, th.cusum), 0.1, NAMES, "cusum")
+    z = R.coupling_glr(r, ref, R.acceleration(ref, NAMES))
+    offline += rising_alarms(z > th.coupling, 0.1, NAMES, "coupling")
     online = [(a.time, a.test, a.message) for a in monitor.alarms]
     assert sorted(online) == sorted(offline) and online
-    assert {test for _, test, _ in online} == {"residual", "cusum"}
+    assert {test for _, test, _ in online} == {"residual", "cusum", "coupling"}
     assert all(t >= 30 for t, _, _ in online)
 
 

@@ -1,8 +1,9 @@
 """The residual tests on the bus: a passive node that samples S1..S25 every 0.1 s, compares
 them with the nominal reference and raises an alarm each time a signal's statistic passes its
-threshold: the windowed sum of squared, noise-scaled residuals of eq. (26) (test "residual")
-and the two-sided CUSUM beside it (test "cusum"); `diagnosis.residuals` has both statistics
-and how their thresholds are learned."""
+threshold: the windowed sum of squared, noise-scaled residuals of eq. (26) (test "residual"),
+the two-sided CUSUM beside it (test "cusum") and, where its thresholds have one, the
+acceleration-coupling test (test "coupling"); `diagnosis.residuals` has the statistics and
+how their thresholds are learned."""
 
 from __future__ import annotations
 
@@ -12,9 +13,19 @@ from cosim.codec import Database
 from cosim.measurement import samples_per_period
 from cosim.node import Inputs, Node, NodeContext
 from diagnosis.online.monitor import Alarm
-from diagnosis.residuals import CUSUM_FLOORS, WINDOW, Cusum, Thresholds, cusum_scale, noise_scale
+from diagnosis.residuals import (
+    CUSUM_FLOORS,
+    WINDOW,
+    CouplingGLR,
+    Cusum,
+    Thresholds,
+    acceleration,
+    cusum_scale,
+    noise_scale,
+)
 
 ALARMS = "residual_alarms.json"
+TESTS = ("residual", "cusum", "coupling")
 
 
 class ResidualMonitor(Node):
@@ -42,8 +53,10 @@ class ResidualMonitor(Node):
         self.every = samples_per_period(ctx.dt)
         self.squares = np.zeros((WINDOW + 1, len(self.names)))
         self.cusum = Cusum(len(self.names))
-        self.raised = {"residual": np.zeros(len(self.names), bool)}
-        self.raised["cusum"] = self.raised["residual"].copy()
+        self.coupling = None
+        if self.thresholds.coupling is not None:
+            self.coupling = CouplingGLR(self.ref, acceleration(self.ref, self.names))
+        self.raised = {test: np.zeros(len(self.names), bool) for test in TESTS}
         self.folder = ctx.folder
 
     def step(self, t: float, rx: Inputs):
@@ -58,6 +71,8 @@ class ResidualMonitor(Node):
         self._raise(t, "residual", self.squares.sum(axis=0) > self.thresholds.sums, "S")
         g = self.cusum.step(r / self.cusum_scale[j])
         self._raise(t, "cusum", (g > self.thresholds.cusum).any(axis=0), "G")
+        if self.coupling is not None:
+            self._raise(t, "coupling", self.coupling.step(r) > self.thresholds.coupling, "z")
         return {}
 
     def _raise(self, t: float, test: str, over: np.ndarray, symbol: str) -> None:
