@@ -267,8 +267,9 @@ class Cusum:
 
 
 class CouplingGLR:
-    """The coupling test one sample at a time, as on the bus: `step` takes a sample's
-    residuals (signals) and returns the values `coupling_glr` finds over a whole run."""
+    """The coupling test one sample at a time, as on the bus: `step` takes sample ``k``'s
+    residuals (signals) and returns the values `coupling_glr` finds over a whole run. A
+    sample skipped (a monitor that joins late) adds nothing to the sums."""
 
     def __init__(self, ref: np.ndarray, accel: np.ndarray, windows=COUPLING_WINDOWS):
         self.w, self.a = coupling_weights(ref), np.asarray(accel, np.float64)
@@ -278,8 +279,13 @@ class CouplingGLR:
         self.den = np.zeros((size, ref.shape[1]))
         self.k = -1
 
-    def step(self, r: np.ndarray) -> np.ndarray:
-        k, size = self.k + 1, len(self.num)
+    def step(self, r: np.ndarray, k: int | None = None) -> np.ndarray:
+        k, size = self.k + 1 if k is None else k, len(self.num)
+        for gap in range(self.k + 1, k):  # nothing heard: the sums stay as they were
+            self.num[gap % size], self.den[gap % size] = (
+                self.num[(gap - 1) % size],
+                self.den[(gap - 1) % size],
+            )
         w, a = self.w[k], self.a[k]
         self.num[k % size] = self.num[(k - 1) % size] + w * r * a
         self.den[k % size] = self.den[(k - 1) % size] + w * a * a

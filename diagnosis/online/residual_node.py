@@ -72,7 +72,7 @@ class ResidualMonitor(Node):
         g = self.cusum.step(r / self.cusum_scale[j])
         self._raise(t, "cusum", (g > self.thresholds.cusum).any(axis=0), "G")
         if self.coupling is not None:
-            self._raise(t, "coupling", self.coupling.step(r) > self.thresholds.coupling, "z")
+            self._raise(t, "coupling", self.coupling.step(r, j) > self.thresholds.coupling, "z")
         return {}
 
     def _raise(self, t: float, test: str, over: np.ndarray, symbol: str) -> None:
