@@ -18,7 +18,8 @@ import time
 from diagnosis import evaluation as ev
 from diagnosis.dmfd import solve_many
 from diagnosis.features import Windowed, layout_of, pattern_matrix
-from diagnosis.outcomes import EPOCH, coupling, statistics
+from diagnosis.outcomes import EPOCH, bias_unresolved, coupling, coupling_given_bias, statistics
+from diagnosis.residuals import DELTA
 from studies.dataset import load_dataset
 
 
@@ -58,6 +59,8 @@ def main() -> None:
     stages = {
         "test statistics (50 s epochs)": lambda: statistics(Pt, layout, EPOCH),
         "acceleration coupling by epoch": lambda: coupling(Pt, layout, EPOCH),
+        "the same given the bias (DMFD's)": lambda: coupling_given_bias(Pt, layout, EPOCH),
+        "bias tests' blind epochs (DMFD's)": lambda: bias_unresolved(Pt, layout, EPOCH, DELTA),
         "windowed residuals (10 s)": lambda: Windowed(layout=layout).fit(Pt).transform(Pt),
     }
     dmfd = fitted["DMFD"]
