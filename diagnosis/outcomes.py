@@ -132,7 +132,17 @@ class TestBank(BaseEstimator):
         return np.concatenate([s, np.abs(z)], axis=1), kinds + ["high"] * z.shape[1]
 
     def fit(self, X, y):
-        s, self.kinds_ = self.statistics(X)
+        self._learn(*self.statistics(X), y)
+        return self
+
+    def fit_outcomes(self, X, y) -> np.ndarray:
+        """`fit`, then the `outcomes` of the same patterns, their statistics computed once."""
+        s, kinds = self.statistics(X)
+        self._learn(s, kinds, y)
+        return self._outcomes(X, s)
+
+    def _learn(self, s: np.ndarray, kinds: list[str], y) -> None:
+        self.kinds_ = kinds
         nominal = s[np.asarray(y) == 0]
         if not len(nominal):
             nominal = s  # no nominal pattern: the centre of everything, a loose threshold
@@ -142,13 +152,14 @@ class TestBank(BaseEstimator):
         self.threshold_ = dev * (1 + self.margin) + 1e-9
         sides = [k == "both" for k in self.kinds_]
         self.events_ = np.repeat([k == "event" for k in self.kinds_], np.add(sides, 1))
-        return self
 
     def outcomes(self, X) -> np.ndarray:
         """(patterns, tests, epochs) of 0/1 (and -1, missing, with ``resolve``); a two-sided
         statistic gives two tests, high then low, so there are more tests than statistics.
         The relative-bias tests come first, two for each signal."""
-        s, _ = self.statistics(X)
+        return self._outcomes(X, self.statistics(X)[0])
+
+    def _outcomes(self, X, s: np.ndarray) -> np.ndarray:
         d = s - self.center_[None, :, None]
         th = self.threshold_[None, :, None]
         tests = []
@@ -310,8 +321,7 @@ class TestClassifier(ClassifierMixin, BaseEstimator):
         self.classes_ = unique_labels(y)
         self.nominal_ = 0 if 0 in self.classes_ else self.classes_[0]
         self.tests_ = self._test_bank()
-        self.tests_.fit(X, np.where(y == self.nominal_, 0, 1))
-        return X, y, self.tests_.outcomes(X)
+        return X, y, self.tests_.fit_outcomes(X, np.where(y == self.nominal_, 0, 1))
 
     def _test_bank(self) -> TestBank:
         return TestBank(self.layout, self.epoch, self.margin, self.coupling)

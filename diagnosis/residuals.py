@@ -193,18 +193,23 @@ def coupling_glr(
     of a run's residuals (samples x signals); 0 where no window is full yet."""
     n = min(len(residuals), len(ref), len(accel))
     w, a = coupling_weights(ref)[:n], np.asarray(accel, np.float64)[:n, None]
-    num = np.cumsum(w * residuals[:n] * a, axis=0)
-    den = np.cumsum(w * a * a, axis=0)
-    out = np.zeros(num.shape)
+    zero = np.zeros((1, w.shape[1]))
+    num = np.concatenate([zero, np.cumsum(w * residuals[:n] * a, axis=0)])  # num[k]: k samples
+    den = np.concatenate([zero, np.cumsum(w * a * a, axis=0)])
+    out = np.zeros(w.shape)
     for width in windows:
-        if width > n:
+        if n < width:
             continue
-        top, bottom = num[width - 1 :].copy(), den[width - 1 :].copy()
-        top[1:] -= num[: n - width]
-        bottom[1:] -= den[: n - width]
-        z = np.abs(top) / np.sqrt(np.maximum(bottom, 1e-300))
-        np.maximum(out[width - 1 :], z, out=out[width - 1 :])
-    return out
+        top, bottom = num[width:] - num[: n + 1 - width], den[width:] - den[: n + 1 - width]
+        np.maximum(out[width - 1 :], _z2(top, bottom), out=out[width - 1 :])
+    return np.sqrt(out)
+
+
+def _z2(top: np.ndarray, bottom: np.ndarray) -> np.ndarray:
+    """z^2 of windows' sums (the same arithmetic offline and online)."""
+    top *= top
+    top /= np.maximum(bottom, 1e-300)
+    return top
 
 
 def learn_coupling(
@@ -294,9 +299,11 @@ class CouplingGLR:
         for width in self.windows:
             if k < width - 1:
                 continue
-            top, bottom = self.num[k % size].copy(), self.den[k % size].copy()
-            if k >= width:
-                top -= self.num[(k - width) % size]
-                bottom -= self.den[(k - width) % size]
-            np.maximum(out, np.abs(top) / np.sqrt(np.maximum(bottom, 1e-300)), out=out)
-        return out
+            top, bottom = self.num[k % size], self.den[k % size]
+            before = k - width
+            if before >= 0:
+                top, bottom = top - self.num[before % size], bottom - self.den[before % size]
+            else:
+                top, bottom = top - 0.0, bottom - 0.0  # num[k] - num[-1], the sums from 0
+            np.maximum(out, _z2(top, bottom), out=out)
+        return np.sqrt(out)
