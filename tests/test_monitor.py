@@ -142,6 +142,8 @@ def test_a_monitor_counting_by_the_wall_clock_follows_a_run_that_starts_later(tm
         stderr=subprocess.PIPE,
         text=True,
     )
+    # the foreign frames only once it listens: its start-up takes seconds on a busy machine
+    assert "waiting for a run" in monitor.stderr.readline()
     with can.Bus(
         interface="udp_multicast", channel=DEFAULT_CHANNEL["udp_multicast"], port=port
     ) as other:
