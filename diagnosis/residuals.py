@@ -280,30 +280,25 @@ class CouplingGLR:
         self.w, self.a = coupling_weights(ref), np.asarray(accel, np.float64)
         self.windows = windows
         size = max(windows) + 1
-        self.num = np.zeros((size, ref.shape[1]))  # running sums, the last ``size`` of them
+        # the sums of the first k samples at row k % size, as `coupling_glr`'s num and den:
+        # row 0 holds the empty sum
+        self.num = np.zeros((size, ref.shape[1]))
         self.den = np.zeros((size, ref.shape[1]))
         self.k = -1
 
     def step(self, r: np.ndarray, k: int | None = None) -> np.ndarray:
         k, size = self.k + 1 if k is None else k, len(self.num)
-        for gap in range(self.k + 1, k):  # nothing heard: the sums stay as they were
-            self.num[gap % size], self.den[gap % size] = (
-                self.num[(gap - 1) % size],
-                self.den[(gap - 1) % size],
-            )
+        for gap in range(self.k + 2, k + 1):  # nothing heard: the sums stay as they were
+            self.num[gap % size] = self.num[(gap - 1) % size]
+            self.den[gap % size] = self.den[(gap - 1) % size]
         w, a = self.w[k], self.a[k]
-        self.num[k % size] = self.num[(k - 1) % size] + w * r * a
-        self.den[k % size] = self.den[(k - 1) % size] + w * a * a
+        self.num[(k + 1) % size] = self.num[k % size] + w * r * a
+        self.den[(k + 1) % size] = self.den[k % size] + w * a * a
         self.k = k
         out = np.zeros(len(r))
         for width in self.windows:
-            if k < width - 1:
-                continue
-            top, bottom = self.num[k % size], self.den[k % size]
-            before = k - width
-            if before >= 0:
-                top, bottom = top - self.num[before % size], bottom - self.den[before % size]
-            else:
-                top, bottom = top - 0.0, bottom - 0.0  # num[k] - num[-1], the sums from 0
-            np.maximum(out, _z2(top, bottom), out=out)
+            if k + 1 >= width:
+                now, then = (k + 1) % size, (k + 1 - width) % size
+                top, bottom = self.num[now] - self.num[then], self.den[now] - self.den[then]
+                np.maximum(out, _z2(top, bottom), out=out)
         return np.sqrt(out)
