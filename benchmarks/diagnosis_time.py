@@ -16,8 +16,8 @@ import argparse
 import time
 
 from diagnosis import evaluation as ev
-from diagnosis.dmfd import solve_many
 from diagnosis.features import Windowed, layout_of, pattern_matrix
+from diagnosis.fhmm import solve_many
 from diagnosis.outcomes import EPOCH, bias_unresolved, coupling, coupling_given_bias, statistics
 from diagnosis.residuals import DELTA
 from studies.dataset import load_dataset

@@ -6,17 +6,23 @@ and every fault starting at 333 s (F13 at 0, as it must).
 Usage: python benchmarks/unseen.py [--train runs/paper] [--test runs/unseen-benchmark]
        [--severity 0.2] [--onset 333] [--seed 1]
        python benchmarks/unseen.py --choose [--train runs/paper] [--proxy runs/unseen-proxy]
+       [--derived runs/unseen-derived]
 
 Makes the test data set first where ``--test`` holds none (`rbs matrix` with these
 options, resumable), then prints every method's accuracy with what it confused, and every
 fault's detection (patterns detected, mean and max delay) by eq. (26), by the CUSUM and by
-either, each with the bus monitor's tests. Beside the methods, DMFD as it was before its
-tests were made to carry over to other cycles (signed coupling from the start of the run,
-bias tests counted where a bias cannot show, counter tests failing once).
+either, each with the bus monitor's tests. Beside the methods, DMFD naming the fault active
+the longest (its decision until now), and DMFD as it was before its tests were made to carry
+over to other cycles (signed coupling from the start of the run, bias tests counted where a
+bias cannot show, counter tests failing once; the fault active the longest).
 
-``--choose`` is what DMFD's test options were chosen on, without Profiles 3 and 4: Profiles
-1 and 2 made again at this severity and onset with seed 2 (``--proxy``); fitted on one
-profile of ``--train``, tested on the other profile of the proxy, both ways.
+``--choose`` is what DMFD's test options and its decision were chosen on, without Profiles
+3 and 4, in two ways:
+- Profiles 1 and 2 made again at this severity and onset with seed 2 (``--proxy``); fitted on
+  one profile of ``--train``, tested on the other profile of the proxy, both ways;
+- drive cycles made from Profiles 1 and 2 alone (``--derived``): UDDS driven backwards in
+  time, and HWFET then US06 at 0.6 of their speeds, each then standing still to 1400 s, at
+  this severity and onset with seed 2; fitted on the whole of ``--train``.
 """
 
 from __future__ import annotations
@@ -28,8 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.files import atomic_write
 from diagnosis.dmfd import DMFDClassifier
 from diagnosis.features import layout_of, pattern_matrix
+from scenarios.cycles import Cycle, concatenate, load_cycle, write_csv
 from scenarios.nominal import residual_thresholds
 from scenarios.scenario import load_scenario
 from studies.dataset import load_dataset, read_record
@@ -41,10 +49,11 @@ PROFILES = ("profile3", "profile4")
 BEFORE = dict(coupling=True, signed=True, resolve=None, hold=False)  # DMFD's tests until now
 CANDIDATES = {
     "DMFD": {},
+    "DMFD, the fault active the longest": dict(decision="longest"),
     "DMFD, signed, without resolve or hold": dict(signed=True, resolve=None, hold=False),
     "DMFD, without resolve": dict(resolve=None),
     "DMFD, without hold": dict(hold=False),
-    "DMFD, before": BEFORE,
+    "DMFD, before": BEFORE | dict(decision="longest"),
 }
 
 
@@ -57,11 +66,34 @@ def made(out: Path, profiles, args, seed: int):
     return load_dataset(out)
 
 
+def derived_scenarios(folder: Path) -> list[Path]:
+    """Scenario files of the two drive cycles made from Profiles 1 and 2 alone (their CSVs
+    beside them in ``folder``): UDDS backwards in time, HWFET + US06 at 0.6 of its speeds."""
+    udds = load_cycle("udds")
+    highway = concatenate("hwfet-us06", [load_cycle("hwfet"), load_cycle("us06")])
+    cycles = [
+        Cycle("udds-reversed", udds.time[-1] - udds.time[::-1], udds.values[::-1]),
+        Cycle("hwfet-us06-slow", highway.time, 0.6 * highway.values),
+    ]
+    paths = []
+    for c in cycles:
+        write_csv(c, folder / f"{c.name}.csv")
+        text = f'name = "{c.name}"\ncycle = "{c.name}.csv"\nduration = 1400.0\ndt = 0.01\n'
+        with atomic_write(folder / f"{c.name}.toml", encoding="utf-8") as f:
+            f.write(f"# made by benchmarks/unseen.py from Profile 1 or 2's cycles\n{text}")
+        paths.append(folder / f"{c.name}.toml")
+    return paths
+
+
 def choose(args) -> None:
     train = load_dataset(args.train)
     proxy = made(args.proxy, ("profile1", "profile2"), args, seed=2)
+    scenarios = derived_scenarios(args.derived.with_name(args.derived.name + "-cycles"))
+    derived = made(args.derived, [str(p) for p in scenarios], args, seed=2)
     P, y = pattern_matrix(train), train.label.astype(int)
     Pt, yt = pattern_matrix(proxy), proxy.label.astype(int)
+    Pd, yd = pattern_matrix(derived), derived.label.astype(int)
+    print(f"{'DMFD':<38} {'1->2':>8} {'2->1':>8} {'derived':>8}   most confused")
     for name, options in CANDIDATES.items():
         accs, wrong = [], Counter()
         for a, b in ((0, 1), (1, 0)):
@@ -71,8 +103,13 @@ def choose(args) -> None:
             accs.append(100 * np.mean(p == yt[test]))
             pairs = zip(class_names(yt[test]), class_names(p), strict=True)
             wrong.update(f"{u}->{v}" for u, v in pairs if u != v)
-        top = ", ".join(f"{k} {n}" for k, n in wrong.most_common(5))
-        print(f"{name:<38} 1->2 {accs[0]:5.1f} %  2->1 {accs[1]:5.1f} %  ({top})")
+        p = DMFDClassifier(layout_of(derived), **options).fit(P, y).predict(Pd)
+        accs.append(100 * np.mean(p == yd))
+        wrong.update(
+            f"{u}->{v}" for u, v in zip(class_names(yd), class_names(p), strict=True) if u != v
+        )
+        top = ", ".join(f"{k} {n}" for k, n in wrong.most_common(4))
+        print(f"{name:<38} " + " ".join(f"{a:6.1f} %" for a in accs) + f"   ({top})")
 
 
 def main() -> None:
@@ -80,6 +117,7 @@ def main() -> None:
     ap.add_argument("--train", type=Path, default=Path("runs/paper"))
     ap.add_argument("--test", type=Path, default=Path("runs/unseen-benchmark"))
     ap.add_argument("--proxy", type=Path, default=Path("runs/unseen-proxy"))
+    ap.add_argument("--derived", type=Path, default=Path("runs/unseen-derived"))
     ap.add_argument("--choose", action="store_true", help="the choice on Profiles 1 and 2 alone")
     ap.add_argument("--severity", type=float, default=0.2)
     ap.add_argument("--onset", type=float, default=333.0)
@@ -93,9 +131,10 @@ def main() -> None:
     text, _ = transfer_study([train], test, args.test / "diagnosis")
     print(text)
     P, y = pattern_matrix(train), train.label.astype(int)
-    model = DMFDClassifier(layout_of(test), **BEFORE).fit(P, y)
-    acc = 100 * np.mean(model.predict(pattern_matrix(test)) == test.label)
-    print(f"{'DMFD, before (signed, unheld, all)':<36}{acc:>8.1f} %")
+    for name in ("DMFD, the fault active the longest", "DMFD, before"):
+        model = DMFDClassifier(layout_of(test), **CANDIDATES[name]).fit(P, y)
+        acc = 100 * np.mean(model.predict(pattern_matrix(test)) == test.label)
+        print(f"{name:<36}{acc:>8.1f} %")
     thresholds = {name: residual_thresholds(load_scenario(name)) for name in PROFILES}
     print(table(summary(score(test, thresholds))))
 

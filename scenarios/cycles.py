@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.errors import ConfigError
+from cosim.files import atomic_write
 
 CYCLE_DIR = Path(__file__).resolve().parent / "cycles"
 PROFILE_LENGTH = 1400.0
@@ -81,6 +82,16 @@ def read_csv(path: Path) -> Cycle:
     if len(rows) < 2:
         raise ConfigError(f"{path}: a drive cycle needs two samples at least")
     return Cycle(path.stem, time, speed)
+
+
+def write_csv(cycle: Cycle, path: Path) -> Path:
+    """Writes ``cycle`` as a CSV of time_s,speed_mps that `read_csv` reads back exactly."""
+    with atomic_write(path, newline="", encoding="utf-8") as f:
+        f.write("time_s,speed_mps\n")
+        f.writelines(
+            f"{float(t)!r},{float(v)!r}\n" for t, v in zip(cycle.time, cycle.values, strict=True)
+        )
+    return Path(path)
 
 
 def concatenate(name: str, cycles: list[Cycle], length: float | None = None) -> Cycle:

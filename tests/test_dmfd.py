@@ -7,7 +7,8 @@ import itertools
 import numpy as np
 import pytest
 
-from diagnosis.dmfd import Model, primal, solve
+from diagnosis.dmfd import DMFDClassifier
+from diagnosis.fhmm import Model, needed, primal, solve
 
 
 def instance(rng, m=3, n=5, e=4):
@@ -105,3 +106,48 @@ def test_two_faults_at_once_are_both_found():
     assert x[0].tolist() == [0, 0, 1, 1, 1, 1, 1, 1]
     assert x[1].tolist() == [0, 0, 0, 0, 0, 1, 1, 1]
     assert not x[2].any()
+
+
+def test_what_a_fault_adds_is_the_log_posterior_less_that_without_it():
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        model, obs, (D, Pd, Pf) = instance(rng)
+        obs[rng.random(obs.shape) < 0.2] = -1
+        x = (rng.random((3, 4)) < 0.5).astype(np.int8)
+        x[0] = 0  # one fault absent throughout adds nothing
+        got = needed(model, obs[None], x[None])[0]
+        for i in range(3):
+            without = x.copy()
+            without[i] = 0
+            expected = log_posterior(x, obs, D, Pd, Pf) - log_posterior(without, obs, D, Pd, Pf)
+            assert got[i] == pytest.approx(expected, abs=1e-9)
+
+
+def fitted(decision: str) -> DMFDClassifier:
+    """A DMFD classifier as fitting leaves it, on a model written out: fault 1 fails tests 0-2
+    surely, fault 2 fails test 3 now and then."""
+    D = np.zeros((2, 4), bool)
+    D[0, [0, 1, 2]] = D[1, 3] = True
+    Pd = np.where(D, 0.95, 0.5)
+    Pd[1, 3] = 0.5
+    clf = DMFDClassifier(decision=decision)
+    clf.D_, clf.faults_, clf.classes_, clf.nominal_ = D, np.array([1, 2]), np.array([0, 1, 2]), 0
+    clf.model_ = Model.build(
+        D, Pd, np.full(D.shape, 0.01), np.full(2, 0.1), np.full(2, 0.01), np.full(2, 0.01)
+    )
+    return clf
+
+
+def test_dmfd_names_the_fault_its_solution_needs_most_not_the_one_active_longest():
+    obs = np.zeros((3, 4, 8), np.int8)
+    obs[0, 3, :] = 1  # fault 2's weak test from the start: it is active the longest
+    obs[0, :3, 4:] = 1  # fault 1's three sure tests from epoch 4: it is needed more
+    obs[1, 3, :] = 1  # fault 2 alone
+    x = np.stack([s.x for s in [solve(fitted("needed").model_, o) for o in obs]])
+    assert x[0, :, 0].tolist() == [0, 1] and x[0, 0, 4:].all()
+    added = needed(fitted("needed").model_, obs, x)
+    assert added[0, 0] > added[0, 1] > 0
+    assert fitted("needed").decide(obs).tolist() == [1, 2, 0]
+    assert fitted("longest").decide(obs).tolist() == [2, 2, 0]
+    with pytest.raises(ValueError, match="decision"):
+        fitted("most").decide(obs)

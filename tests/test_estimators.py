@@ -19,7 +19,14 @@ ESTIMATORS = [
     DMatrixClassifier(modes=True),
     DMatrixClassifier(metric="euclidean", soft=True),
     DMFDClassifier(subgradient_steps=20),
-    DMFDClassifier(subgradient_steps=20, coupling=True, signed=True, resolve=None, hold=False),
+    DMFDClassifier(
+        subgradient_steps=20,
+        coupling=True,
+        signed=True,
+        resolve=None,
+        hold=False,
+        decision="longest",
+    ),
 ]
 
 

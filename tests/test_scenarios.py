@@ -2,11 +2,12 @@
 
 import subprocess
 
+import numpy as np
 import pytest
 from support import rbs_cmd
 
 from cosim.errors import ConfigError
-from scenarios.cycles import PROFILE_LENGTH, builtin, load_cycle
+from scenarios.cycles import PROFILE_LENGTH, Cycle, builtin, load_cycle, read_csv, write_csv
 from scenarios.scenario import load_scenario
 
 
@@ -70,3 +71,12 @@ def test_rbs_run_reports_a_bad_scenario_in_one_line(tmp_path):
     )
     assert out.returncode == 2 and out.stderr.count("\n") == 1
     assert "field 'duration'" in out.stderr
+
+
+def test_a_written_cycle_reads_back_bit_for_bit(tmp_path):
+    us06 = load_cycle("us06")
+    odd = Cycle("odd", us06.time / 3.0, us06.values * 0.6)  # speeds with no short decimal
+    back = read_csv(write_csv(odd, tmp_path / "odd.csv"))
+    assert back.name == "odd"
+    assert np.array_equal(back.time, odd.time) and np.array_equal(back.values, odd.values)
+    assert not list(tmp_path.glob(".*"))  # nothing half-written left beside it
