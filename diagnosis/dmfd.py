@@ -119,8 +119,10 @@ class DMFDClassifier(TestClassifier):
         builds up over the run later), then to the one that explains more failed outcomes."""
         self._check_decision()
         out, D = [], self.D_.astype(float)
+        if not len(outcomes):
+            return np.array([], dtype=self.classes_.dtype)
         solutions = solve_many(self.model_, outcomes, self.subgradient_steps)
-        x = np.stack([sol.x for sol in solutions]) if solutions else None
+        x = np.stack([sol.x for sol in solutions])
         need = needed(self.model_, outcomes, x) if self.decision == "needed" else None
         for k, o in enumerate(outcomes):
             active = x[k].sum(axis=1)

@@ -224,8 +224,7 @@ def needed(m: Model, obs: np.ndarray, x: np.ndarray) -> np.ndarray:
     chain's gain over staying absent, the passed tests it costs, and what the failed tests'
     likelihood loses without it."""
     o = _Outcomes(m, obs)
-    zero = np.zeros_like(x[:, :, :1]).repeat(x.shape[2], axis=2)
-    out = chain(m, x) - chain(m, zero) + (x * o.w_pass).sum(axis=2)
+    out = chain(m, x) - chain(m, np.zeros_like(x)) + (x * o.w_pass).sum(axis=2)
     u = o.u_failed(x)
     held = o.A_f * x[o.p, :, o.e]  # each fault's share of u at every failed entry
     lost = _log_fail(u)[:, None] - _log_fail(u[:, None] - held)

@@ -149,5 +149,6 @@ def test_dmfd_names_the_fault_its_solution_needs_most_not_the_one_active_longest
     assert added[0, 0] > added[0, 1] > 0
     assert fitted("needed").decide(obs).tolist() == [1, 2, 0]
     assert fitted("longest").decide(obs).tolist() == [2, 2, 0]
+    assert fitted("needed").decide(obs[:0]).tolist() == []
     with pytest.raises(ValueError, match="decision"):
         fitted("most").decide(obs)
