@@ -137,6 +137,11 @@ class DMFDClassifier(TestClassifier):
             out.append(self.faults_[np.lexsort(keys)[0]])
         return np.array(out, dtype=self.classes_.dtype)
 
+    def __setstate__(self, state):
+        # a model saved before ``decision`` existed named the fault active the longest, and
+        # goes on doing so
+        super().__setstate__({"decision": "longest"} | state)
+
     def _check_decision(self) -> None:
         if self.decision not in ("needed", "longest"):
             raise ValueError(f'decision must be "needed" or "longest", got {self.decision!r}')

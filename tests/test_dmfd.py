@@ -152,3 +152,17 @@ def test_dmfd_names_the_fault_its_solution_needs_most_not_the_one_active_longest
     assert fitted("needed").decide(obs[:0]).tolist() == []
     with pytest.raises(ValueError, match="decision"):
         fitted("most").decide(obs)
+
+
+def test_a_model_saved_before_the_decision_existed_still_names_the_fault_active_longest():
+    obs = np.zeros((1, 4, 8), np.int8)
+    obs[0, 3, :] = 1
+    obs[0, :3, 4:] = 1
+    state = fitted("needed").__getstate__()
+    del state["decision"]  # as a model pickled by the release before it
+    old = DMFDClassifier.__new__(DMFDClassifier)
+    old.__setstate__(state)
+    assert old.decision == "longest" and old.decide(obs).tolist() == [2]
+    new = DMFDClassifier.__new__(DMFDClassifier)
+    new.__setstate__(fitted("needed").__getstate__())
+    assert new.decision == "needed" and new.decide(obs).tolist() == [1]
