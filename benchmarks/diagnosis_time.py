@@ -1,13 +1,13 @@
 """Where a pattern's diagnosis time goes, measured in one run on one half of a data set.
 
-Usage: python benchmarks/diagnosis_time.py [DATASET] [--repeat 3]
+Usage: python benchmarks/diagnosis_time.py [DATASET (default: runs/paper)] [--repeat 3]
 
 Fits every method of `diagnosis.evaluation.methods` on one half of the data set (the first
 5x2cv fold) and times, per test pattern and as the best of ``--repeat`` runs: the whole
 prediction from the pattern rows, the classifier alone on its input (the paper's Table 4
 figure), and the shared stages apart (the test statistics, the acceleration coupling by
-epoch, the windowed residuals, DMFD's inference at 30 and 100 subgradient steps). Ratios
-are ours over the paper's.
+epoch, the windowed residuals, DMFD's inference at 30 and 100 subgradient steps and its
+decision). Ratios are ours over the paper's.
 """
 
 from __future__ import annotations
@@ -15,9 +15,11 @@ from __future__ import annotations
 import argparse
 import time
 
+import numpy as np
+
 from diagnosis import evaluation as ev
 from diagnosis.features import Windowed, layout_of, pattern_matrix
-from diagnosis.fhmm import solve_many
+from diagnosis.fhmm import needed, solve_many
 from diagnosis.outcomes import EPOCH, bias_unresolved, coupling, coupling_given_bias, statistics
 from diagnosis.residuals import DELTA
 from studies.dataset import load_dataset
@@ -34,7 +36,7 @@ def best(repeat: int, f) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("dataset", nargs="?", default="runs/dataset")
+    ap.add_argument("dataset", nargs="?", default="runs/paper")
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     ds = load_dataset(args.dataset)
@@ -69,6 +71,8 @@ def main() -> None:
         stages[f"DMFD inference, {steps} steps"] = lambda s=steps: solve_many(
             dmfd.model_, outcomes, s
         )
+    x = np.stack([sol.x for sol in solve_many(dmfd.model_, outcomes, dmfd.subgradient_steps)])
+    stages["DMFD decision (the fault needed)"] = lambda: needed(dmfd.model_, outcomes, x)
     for name, f in stages.items():
         print(f"  {name:34s} {best(args.repeat, f) / n * 1e3:10.3f}")
     print(
