@@ -29,11 +29,13 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
+from cosim.errors import RbsError
 from cosim.files import atomic_write
 from diagnosis.dmfd import DMFDClassifier
 from diagnosis.features import layout_of, pattern_matrix
@@ -58,12 +60,20 @@ CANDIDATES = {
 
 
 def made(out: Path, profiles, args, seed: int):
+    """The data set of ``profiles`` at these options in ``out``, made or finished first; one
+    of other options there is refused (by `run_matrix`), not read."""
+    p = plan(profiles, severity=args.severity, onset=args.onset, seed=seed)
     record = read_record(out)
     if record is None or not record.get("complete"):
-        p = plan(profiles, severity=args.severity, onset=args.onset, seed=seed)
         print(f"making {out}: {len(p.cases)} runs, {p.patterns} patterns")
-        run_matrix(out, p, os.cpu_count() or 1, report=print)
+    run_matrix(out, p, os.cpu_count() or 1, report=print)
     return load_dataset(out)
+
+
+def confused(truth, predicted) -> Counter:
+    """How often each class was taken for which, "F4->F2"."""
+    pairs = zip(class_names(truth), class_names(predicted), strict=True)
+    return Counter(f"{u}->{v}" for u, v in pairs if u != v)
 
 
 def derived_scenarios(folder: Path) -> list[Path]:
@@ -101,13 +111,10 @@ def choose(args) -> None:
             model = DMFDClassifier(layout_of(proxy), **options).fit(P[fit], y[fit])
             p = model.predict(Pt[test])
             accs.append(100 * np.mean(p == yt[test]))
-            pairs = zip(class_names(yt[test]), class_names(p), strict=True)
-            wrong.update(f"{u}->{v}" for u, v in pairs if u != v)
+            wrong += confused(yt[test], p)
         p = DMFDClassifier(layout_of(derived), **options).fit(P, y).predict(Pd)
         accs.append(100 * np.mean(p == yd))
-        wrong.update(
-            f"{u}->{v}" for u, v in zip(class_names(yd), class_names(p), strict=True) if u != v
-        )
+        wrong += confused(yd, p)
         top = ", ".join(f"{k} {n}" for k, n in wrong.most_common(4))
         print(f"{name:<38} " + " ".join(f"{a:6.1f} %" for a in accs) + f"   ({top})")
 
@@ -140,4 +147,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except RbsError as exc:  # one line, as the rbs commands say it
+        sys.exit(f"benchmarks/unseen.py: error: {exc}")

@@ -29,6 +29,13 @@ def instance(rng, m=3, n=5, e=4):
     return model, obs, (D, Pd, Pf)
 
 
+def with_missing(rng, share: float, active: float):
+    """An `instance` with a ``share`` of its outcomes missing, and random trajectories."""
+    model, obs, params = instance(rng)
+    obs[rng.random(obs.shape) < share] = -1
+    return model, obs, params, (rng.random((3, 4)) < active).astype(np.int8)
+
+
 def log_posterior(x, obs, D, Pd, Pf, pa=0.2, pv=0.05, pi=0.1):
     """ln P(X) + ln P(O | X) written out directly from the model's definition."""
     total = 0.0
@@ -65,9 +72,7 @@ def test_the_objective_is_the_models_log_posterior():
 def test_a_missing_outcome_weighs_nothing_and_the_solution_stays_exact():
     rng = np.random.default_rng(4)
     for _ in range(5):
-        model, obs, (D, Pd, Pf) = instance(rng)
-        obs[rng.random(obs.shape) < 0.3] = -1
-        x = (rng.random((3, 4)) < 0.4).astype(np.int8)
+        model, obs, (D, Pd, Pf), x = with_missing(rng, 0.3, 0.4)
         assert primal(model, obs, x) == pytest.approx(log_posterior(x, obs, D, Pd, Pf))
         sol = solve(model, obs)
         assert sol.primal == pytest.approx(best(model, obs), abs=1e-9)
@@ -111,9 +116,7 @@ def test_two_faults_at_once_are_both_found():
 def test_what_a_fault_adds_is_the_log_posterior_less_that_without_it():
     rng = np.random.default_rng(5)
     for _ in range(5):
-        model, obs, (D, Pd, Pf) = instance(rng)
-        obs[rng.random(obs.shape) < 0.2] = -1
-        x = (rng.random((3, 4)) < 0.5).astype(np.int8)
+        model, obs, (D, Pd, Pf), x = with_missing(rng, 0.2, 0.5)
         x[0] = 0  # one fault absent throughout adds nothing
         got = needed(model, obs[None], x[None])[0]
         for i in range(3):
