@@ -94,6 +94,12 @@ def create(
     )
 
 
+def references(out: Path) -> dict[str, np.ndarray]:
+    """The nominal reference of every profile (samples x signals) the data set was made with."""
+    group = _group(out, "r")
+    return dict(zip(group.attrs["profiles"], group["reference"][:], strict=True))
+
+
 def layout(out: Path) -> tuple[int, list[str], int]:
     """Samples a pattern, the messages of the bus blocks and their windows."""
     group = _group(out, "r")

@@ -254,6 +254,8 @@ def run_matrix(
         if record is None or not (out / dataset.ARRAYS).exists():
             _create(out, p, submit)
         todo = [(i, c) for i, c in enumerate(p.cases) if not records.is_done(out, c.name)]
+        if todo and record is not None:
+            _same_references(out, p, submit)
         skipped = len(p.cases) - len(todo)
         if skipped:
             report(f"resuming: {skipped} of {len(p.cases)} cases already done")
@@ -283,6 +285,24 @@ def _create(out: Path, p: MatrixPlan, submit: Executor) -> None:
     highest = max(int(n[1:]) for n in CATALOG)
     dataset.create(out, p.cases, p.noise_copies, p.key(), refs, signals, messages, highest)
     _write_record(out, p, complete=False, failed=[])
+
+
+def _same_references(out: Path, p: MatrixPlan, submit: Executor) -> None:
+    """Refuses to resume a data set whose profiles no longer run as when it was made (their
+    scenario files, or the testbed, changed): its rows would mix runs of both."""
+    stored = dataset.references(out)
+    profiles = list(stored)
+    now = submit.map(_reference, profiles, p.cases[0].duration)
+    changed = [
+        q
+        for q, r in zip(profiles, now, strict=True)
+        if not np.array_equal(r[: len(stored[q])], stored[q])
+    ]
+    if changed:
+        raise ConfigError(
+            f"{out}: the nominal run of {', '.join(changed)} is not the one this data set was "
+            "made with (its scenario or the testbed changed since); use another --out or remove it"
+        )
 
 
 def _write_record(out: Path, p: MatrixPlan, complete: bool, failed: list[str]) -> dict:
