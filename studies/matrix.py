@@ -253,9 +253,9 @@ def run_matrix(
     with Executor(workers, scheduler) as submit:
         if record is None or not (out / dataset.ARRAYS).exists():
             _create(out, p, submit)
-        todo = [(i, c) for i, c in enumerate(p.cases) if not records.is_done(out, c.name)]
-        if todo and record is not None:
+        else:  # made before: resumed or reused only while its profiles run as they did
             _same_references(out, p, submit)
+        todo = [(i, c) for i, c in enumerate(p.cases) if not records.is_done(out, c.name)]
         skipped = len(p.cases) - len(todo)
         if skipped:
             report(f"resuming: {skipped} of {len(p.cases)} cases already done")
@@ -288,8 +288,9 @@ def _create(out: Path, p: MatrixPlan, submit: Executor) -> None:
 
 
 def _same_references(out: Path, p: MatrixPlan, submit: Executor) -> None:
-    """Refuses to resume a data set whose profiles no longer run as when it was made (their
-    scenario files, or the testbed, changed): its rows would mix runs of both."""
+    """Refuses to resume or reuse a data set whose profiles no longer run as when it was
+    made (their scenario files, or the testbed, changed): resumed, its rows would mix runs of
+    both; reused whole, it would stand for runs the scenarios no longer make."""
     stored = dataset.references(out)
     profiles = list(stored)
     now = submit.map(_reference, profiles, p.cases[0].duration)

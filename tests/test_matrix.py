@@ -216,14 +216,17 @@ def test_every_case_that_cannot_run_is_named_in_one_line(tmp_path):
     assert not (tmp_path / "x").exists()  # nothing written
 
 
-def test_a_data_set_is_not_resumed_on_a_scenario_that_changed_since(tmp_path):
+def test_a_data_set_is_not_resumed_nor_reused_on_a_scenario_that_changed_since(tmp_path):
     scenario = tmp_path / "hilly.toml"
     scenario.write_text('name = "hilly"\ncycle = "udds"\nduration = 10.0\ngrade = 0.0\n')
     p = plan([str(scenario)], ["F9:onset=5"], noise_copies=1, duration=10.0)
     out = tmp_path / "ds"
     assert run_matrix(out, p, workers=1, report=lambda _: None)["complete"]
-    (out / "cases" / f"{p.cases[1].name}.json").unlink()  # as if killed before its end
+    assert run_matrix(out, p, workers=1, report=lambda _: None)["complete"]  # reused as it is
     scenario.write_text('name = "hilly"\ncycle = "udds"\nduration = 10.0\ngrade = 0.02\n')
+    with pytest.raises(ConfigError, match=r"nominal run of .*hilly.toml is not the one"):
+        run_matrix(out, p, workers=1, report=lambda _: None)  # complete, but of the old grade
+    (out / "cases" / f"{p.cases[1].name}.json").unlink()  # as if killed before its end
     with pytest.raises(ConfigError, match=r"nominal run of .*hilly.toml is not the one"):
         run_matrix(out, p, workers=1, report=lambda _: None)
     assert not (out / "cases" / f"{p.cases[1].name}.json").exists()
