@@ -6,7 +6,7 @@ and every fault starting at 333 s (F13 at 0, as it must).
 Usage: python benchmarks/unseen.py [--train runs/paper] [--test runs/unseen-benchmark]
        [--severity 0.2] [--onset 333] [--seed 1]
        python benchmarks/unseen.py --choose [--train runs/paper] [--proxy runs/unseen-proxy]
-       [--derived runs/unseen-derived]
+       [--derived runs/unseen-derived] [--augment runs/unseen-augment]
 
 Makes the test data set first where ``--test`` holds none (`rbs matrix` with these
 options, resumable), then prints every method's accuracy with what it confused, and every
@@ -14,7 +14,11 @@ fault's detection (patterns detected, mean and max delay) by eq. (26), by the CU
 either, each with the bus monitor's tests. Beside the methods, DMFD naming the fault active
 the longest (its decision until now), and DMFD as it was before its tests were made to carry
 over to other cycles (signed coupling from the start of the run, bias tests counted where a
-bias cannot show, counter tests failing once; the fault active the longest).
+bias cannot show, counter tests failing once; the fault active the longest). Then the
+methods again, fitted on ``--train`` and ``--augment``: the two drive cycles derived from
+Profiles 1 and 2 below, made at the training's severity and onsets (Delta = 0.1, the faults'
+own onsets) with seed 3, so that the fit sees four ways of driving, all of them from
+Profiles 1 and 2.
 
 ``--choose`` is what DMFD's test options and its decision were chosen on, without Profiles
 3 and 4, in two ways:
@@ -23,6 +27,10 @@ bias cannot show, counter tests failing once; the fault active the longest).
 - drive cycles made from Profiles 1 and 2 alone (``--derived``): UDDS driven backwards in
   time, and HWFET then US06 at 0.6 of their speeds, each then standing still to 1400 s, at
   this severity and onset with seed 2; fitted on the whole of ``--train``.
+Then, for the methods that reason on tests (and the signature), whether training on more
+ways of driving carries over: each of those four tests fitted without and with the derived
+cycle of the other profile (``--augment``: 1->2 and 2->1 add the cycle derived from the
+profile fitted on; the derived cycles' tests add the other derived cycle).
 """
 
 from __future__ import annotations
@@ -44,7 +52,7 @@ from scenarios.nominal import residual_thresholds
 from scenarios.scenario import load_scenario
 from studies.dataset import load_dataset, read_record
 from studies.matrix import plan, run_matrix
-from studies.report import class_names, transfer_study
+from studies.report import class_names, pick, transfer_study
 from studies.scoring import score, summary, table
 
 PROFILES = ("profile3", "profile4")
@@ -59,10 +67,13 @@ CANDIDATES = {
 }
 
 
-def made(out: Path, profiles, args, seed: int):
+AUGMENTED = ("DMFD", "D-matrix (real-valued, Euclidean)", "D-matrix (Euclidean)", "Signature + SVM")
+
+
+def made(out: Path, profiles, seed: int, severity: float | None, onset: float | None):
     """The data set of ``profiles`` at these options in ``out``, made or finished first; one
     of other options there is refused (by `run_matrix`), not read."""
-    p = plan(profiles, severity=args.severity, onset=args.onset, seed=seed)
+    p = plan(profiles, severity=severity, onset=onset, seed=seed)
     record = read_record(out)
     if record is None or not record.get("complete"):
         print(f"making {out}: {len(p.cases)} runs, {p.patterns} patterns")
@@ -95,11 +106,18 @@ def derived_scenarios(folder: Path) -> list[Path]:
     return paths
 
 
+def augmentation(args):
+    """The derived cycles at the training's options (``--augment``), made first if missing."""
+    scenarios = derived_scenarios(args.derived.with_name(args.derived.name + "-cycles"))
+    return made(args.augment, [str(p) for p in scenarios], 3, None, None)
+
+
 def choose(args) -> None:
     train = load_dataset(args.train)
-    proxy = made(args.proxy, ("profile1", "profile2"), args, seed=2)
+    proxy = made(args.proxy, ("profile1", "profile2"), 2, args.severity, args.onset)
     scenarios = derived_scenarios(args.derived.with_name(args.derived.name + "-cycles"))
-    derived = made(args.derived, [str(p) for p in scenarios], args, seed=2)
+    derived = made(args.derived, [str(p) for p in scenarios], 2, args.severity, args.onset)
+    augment = augmentation(args)
     P, y = pattern_matrix(train), train.label.astype(int)
     Pt, yt = pattern_matrix(proxy), proxy.label.astype(int)
     Pd, yd = pattern_matrix(derived), derived.label.astype(int)
@@ -117,6 +135,46 @@ def choose(args) -> None:
         wrong += confused(yd, p)
         top = ", ".join(f"{k} {n}" for k, n in wrong.most_common(4))
         print(f"{name:<38} " + " ".join(f"{a:6.1f} %" for a in accs) + f"   ({top})")
+    choose_augmented(train, proxy, derived, augment)
+
+
+def choose_augmented(train, proxy, derived, augment) -> None:
+    """Each method fitted without, then with, a derived cycle it is not tested on."""
+    sets = {
+        k: (pattern_matrix(d), d.label.astype(int), d.profile)
+        for k, d in dict(train=train, proxy=proxy, derived=derived, augment=augment).items()
+    }
+
+    def part(name, profile=None):
+        P, y, profiles = sets[name]
+        keep = np.ones(len(y), bool) if profile is None else profiles == profile
+        return P[keep], y[keep]
+
+    tests = {  # name: (fitted on, added by --augment, tested on)
+        "1->2": (part("train", 0), part("augment", 0), part("proxy", 1)),
+        "2->1": (part("train", 1), part("augment", 1), part("proxy", 0)),
+        "B": (part("train"), part("augment", 0), part("derived", 1)),
+        "A": (part("train"), part("augment", 1), part("derived", 0)),
+    }
+    print(
+        "\nfitted without -> with the derived cycle it is not tested on (--augment); "
+        "A: UDDS backwards, B: HWFET + US06 at 0.6"
+    )
+    print(f"{'method':<36} " + " ".join(f"{t:>15}" for t in tests) + f" {'mean':>15}")
+    for name in AUGMENTED:
+        accs = []
+        for base, extra, (Pt, yt) in tests.values():
+            for fit in (
+                base,
+                (np.vstack([base[0], extra[0]]), np.concatenate([base[1], extra[1]])),
+            ):
+                model = pick([name], layout_of(train))[name].fit(*fit)
+                accs.append(100 * np.mean(model.predict(Pt) == yt))
+        pairs = [
+            *zip(accs[0::2], accs[1::2], strict=True),
+            (np.mean(accs[0::2]), np.mean(accs[1::2])),
+        ]
+        print(f"{name:<36} " + " ".join(f"{a:5.1f} -> {b:5.1f}" for a, b in pairs))
 
 
 def main() -> None:
@@ -125,6 +183,7 @@ def main() -> None:
     ap.add_argument("--test", type=Path, default=Path("runs/unseen-benchmark"))
     ap.add_argument("--proxy", type=Path, default=Path("runs/unseen-proxy"))
     ap.add_argument("--derived", type=Path, default=Path("runs/unseen-derived"))
+    ap.add_argument("--augment", type=Path, default=Path("runs/unseen-augment"))
     ap.add_argument("--choose", action="store_true", help="the choice on Profiles 1 and 2 alone")
     ap.add_argument("--severity", type=float, default=0.2)
     ap.add_argument("--onset", type=float, default=333.0)
@@ -133,9 +192,12 @@ def main() -> None:
     if args.choose:
         choose(args)
         return
-    test = made(args.test, PROFILES, args, seed=args.seed)
+    test = made(args.test, PROFILES, args.seed, args.severity, args.onset)
     train = load_dataset(args.train)
     text, _ = transfer_study([train], test, args.test / "diagnosis")
+    print(text)
+    augment = augmentation(args)
+    text, _ = transfer_study([train, augment], test, args.test / "diagnosis-augmented")
     print(text)
     P, y = pattern_matrix(train), train.label.astype(int)
     for name in ("DMFD, the fault active the longest", "DMFD, before"):
