@@ -5,6 +5,8 @@ replication, the same splits for every method); each method is fitted on one hal
 on the other, then the other way round: ten accuracies a method, mean +- standard deviation
 (ddof 1) over them. Methods are compared pairwise by Dietterich's 5x2cv paired t test and
 Alpaydin's combined 5x2cv F test. Everything a method learns, it learns inside the fold.
+The folds run side by side on worker processes (``workers``), each method timed inside its
+own fold; the results do not depend on how many.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from joblib import Parallel, delayed
 from scipy import stats
 from sklearn.base import clone
 from sklearn.metrics import confusion_matrix
@@ -157,14 +160,15 @@ def cross_validate(
     folds: list[tuple[np.ndarray, np.ndarray]],
     classes: np.ndarray,
     progress: Callable[[str, int], None] | None = None,
+    workers: int = 1,
 ) -> dict[str, Result]:
-    """Every candidate fitted and tested on every fold (a fresh clone each time)."""
+    """Every candidate fitted and tested on every fold (a fresh clone each time), the folds on
+    ``workers`` processes (the patterns shared with them, not copied for each fold)."""
     results = {name: Result(confusion=np.zeros((len(classes),) * 2, int)) for name in candidates}
-    for f, (train, test) in enumerate(folds):
-        P_train, P_test = P[train], P[test]  # one copy of each half a fold, for every method
-        for name, proto in candidates.items():
-            model = clone(proto).fit(P_train, y[train])
-            predicted, elapsed, alone = timed_predict(model, P_test)
+    tasks = (delayed(_fold)(P, y, candidates, train, test) for train, test in folds)
+    run = Parallel(n_jobs=min(workers, len(folds)), return_as="generator")
+    for f, ((_, test), fold) in enumerate(zip(folds, run(tasks), strict=True)):
+        for name, (predicted, elapsed, alone) in fold.items():
             res = results[name]
             res.accuracy.append(float(np.mean(predicted == y[test])))
             res.test_time.append(elapsed)
@@ -173,6 +177,15 @@ def cross_validate(
             if progress is not None:
                 progress(name, f)
     return results
+
+
+def _fold(P, y, candidates, train, test) -> dict[str, tuple[np.ndarray, float, float]]:
+    """One fold: each candidate's predictions on the test half and `timed_predict`'s times."""
+    P_train, P_test = P[train], P[test]  # one copy of each half, for every method
+    return {
+        name: timed_predict(clone(proto).fit(P_train, y[train]), P_test)
+        for name, proto in candidates.items()
+    }
 
 
 def paired_tests(a: Result, b: Result) -> dict:

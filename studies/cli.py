@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -38,6 +39,12 @@ def add_diagnose_command(sub: argparse._SubParsersAction) -> None:
         help="methods by name (default: all); see the printed table for names",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the 5x2cv splits (default: 0)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="processes the 5x2cv folds run on (default: the number of CPUs)",
+    )
     p.add_argument("--out", type=Path, help="report folder (default: DATASET/diagnosis)")
     p.add_argument(
         "--train", nargs="+", type=Path, metavar="DATASET", help="fit on these data sets ..."
@@ -79,7 +86,7 @@ def _diagnose(args: argparse.Namespace) -> int:
         print(save_model(ds, args.methods, args.save_model))
         return 0
     out = args.out or args.dataset[0] / "diagnosis"
-    print(table4_text(ds, out, args.methods, args.seed))
+    print(table4_text(ds, out, args.methods, args.seed, args.workers))
     return 0
 
 
@@ -96,16 +103,21 @@ def _load(path: Path):
     return ds
 
 
-def table4_text(ds, out: Path, methods=None, seed: int = 0) -> str:
+def table4_text(ds, out: Path, methods=None, seed: int = 0, workers: int | None = None) -> str:
     from tqdm import tqdm
 
     from diagnosis.features import layout_of
     from studies.report import pick, table4_study
 
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if workers < 1:
+        raise ConfigError(f"--workers must be 1 or more, got {workers}")
     n = len(pick(methods, layout_of(ds))) * 10
     bar = tqdm(total=n, unit="fit", disable=not sys.stderr.isatty(), desc="5x2cv")
     try:
-        text, record = table4_study(ds, out, methods, seed, lambda *_: bar.update())
+        text, record = table4_study(
+            ds, out, methods, seed, lambda *_: bar.update(), workers=workers
+        )
     finally:
         bar.close()
     return (
@@ -130,6 +142,6 @@ def _reproduce(args: argparse.Namespace) -> int:
     code = run_matrix_command(args)
     if code:
         return code
-    print(table4_text(load_dataset(args.out), args.out / "diagnosis"))
+    print(table4_text(load_dataset(args.out), args.out / "diagnosis", workers=args.workers))
     print(f"reproduced in {time.monotonic() - started:.0f} s")
     return 0

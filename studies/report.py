@@ -53,10 +53,12 @@ def table4_study(
     seed: int = 0,
     progress: Callable[[str, int], None] | None = None,
     curve: bool = True,
+    workers: int = 1,
 ) -> tuple[str, dict]:
     """5x2cv of the methods on a data set: Table 4, the paired tests, confusion PNGs, JSON and
     Markdown in ``out``, and (``curve``) methods 1 and 2 against the number of PLS scores on
-    the same folds (`studies.plsreport`); returns the printed text and the record."""
+    the same folds (`studies.plsreport`), the folds on ``workers`` processes; returns the
+    printed text and the record."""
     started = time.monotonic()
     y = ds.label.astype(int)
     classes, counts = np.unique(y, return_counts=True)
@@ -70,7 +72,7 @@ def table4_study(
     P = pattern_matrix(ds)
     candidates = pick(names, layout_of(ds))
     folds = ev.splits(y, seed)
-    results = ev.cross_validate(P, y, candidates, folds, classes, progress)
+    results = ev.cross_validate(P, y, candidates, folds, classes, progress, workers)
     summaries = {n: r.summary() for n, r in results.items()}
     best = max(summaries, key=lambda n: summaries[n]["accuracy"])
     tests = {

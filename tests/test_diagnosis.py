@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 from support import rbs_cmd
 
-from diagnosis.evaluation import Result, paired_tests, splits
+from diagnosis.evaluation import Result, cross_validate, paired_tests, splits
+from diagnosis.features import layout_of, pattern_matrix
 from studies.dataset import load_dataset
 from studies.matrix import plan, run_matrix
-from studies.report import table4_study, transfer_study
+from studies.report import pick, table4_study, transfer_study
 
 pytestmark = pytest.mark.slow  # each runs the testbed
 
@@ -47,6 +48,20 @@ def test_5x2cv_table4_and_its_files(both, tmp_path):
     assert curve["A"] == list(range(1, 17)) and set(curve["methods"]) >= {"MPLS + SVM"}
     assert curve["methods"]["MPLS + SVM"]["accuracy"][3] == acc["MPLS + SVM"]  # A = 4: Table 4's
     assert "[leaky]" in text and (tmp_path / "a_curve.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_folds_side_by_side_give_what_one_after_the_other_gives(both):
+    P, y = pattern_matrix(both), both.label.astype(int)
+    names = ["D-matrix (Hamming)", "DMFD", "Signature + SVM"]
+    candidates, folds, classes = pick(names, layout_of(both)), splits(y), np.unique(y)
+    seen = []
+    one = cross_validate(P, y, candidates, folds, classes, workers=1)
+    two = cross_validate(P, y, candidates, folds, classes, lambda *a: seen.append(a), workers=2)
+    for name in names:
+        assert one[name].accuracy == two[name].accuracy, name
+        assert np.array_equal(one[name].confusion, two[name].confusion), name
+        assert len(two[name].test_time) == 10 and min(two[name].test_time) > 0
+    assert sorted(seen) == sorted((n, f) for n in names for f in range(10))
 
 
 def test_folds_are_stratified_halves_shared_by_every_method():
