@@ -42,6 +42,16 @@ def pick(names: Sequence[str] | None, layout) -> dict[str, object]:
     return {n: found[n] for n in names}
 
 
+def confusions(results: dict[str, ev.Result], labels: list[str], out: Path) -> None:
+    """A confusion-matrix PNG a method in ``out``, summed over the folds."""
+    out.mkdir(parents=True, exist_ok=True)
+    for n, r in results.items():
+        slug = n.lower().replace(" + ", "-").replace(" ", "-").replace("(", "").replace(")", "")
+        confusion_png(
+            r.confusion, labels, f"{n}: 5x2cv, summed over the folds", out / f"confusion-{slug}.png"
+        )
+
+
 def class_names(labels) -> list[str]:
     return ["nominal" if c == 0 else f"F{c}" for c in labels]
 
@@ -78,13 +88,8 @@ def table4_study(
     tests = {
         f"{best} vs {n}": ev.paired_tests(results[best], results[n]) for n in results if n != best
     }
-    out.mkdir(parents=True, exist_ok=True)
     labels = class_names(classes)
-    for n, r in results.items():
-        slug = n.lower().replace(" + ", "-").replace(" ", "-").replace("(", "").replace(")", "")
-        confusion_png(
-            r.confusion, labels, f"{n}: 5x2cv, summed over the folds", out / f"confusion-{slug}.png"
-        )
+    confusions(results, labels, out)
     record = {
         "patterns": len(ds),
         "classes": labels,
