@@ -35,9 +35,15 @@ def best(repeat: int, f) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("dataset", nargs="?", default="runs/paper")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "dataset", nargs="?", default="runs/paper", help="a data set (default: %(default)s)"
+    )
+    ap.add_argument(
+        "--repeat", type=int, default=3, help="the best of N passes (default: %(default)s)"
+    )
     args = ap.parse_args()
     ds = load_dataset(args.dataset)
     layout = layout_of(ds)

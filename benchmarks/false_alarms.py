@@ -39,9 +39,16 @@ def alarms(r: np.ndarray, ref: np.ndarray, th, accel: np.ndarray) -> tuple[int, 
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--hours", type=float, default=10.0, help="in all (default: 10)")
-    ap.add_argument("--profiles", nargs="+", default=list(PROFILES))
+    ap.add_argument(
+        "--profiles",
+        nargs="+",
+        default=list(PROFILES),
+        help="scenarios (default: the four built-in profiles)",
+    )
     args = ap.parse_args()
     total = np.zeros(4)
     hours = 0.0

@@ -20,10 +20,18 @@ from studies.matrix import plan, run_matrix
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=1400.0)
-    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--noise-copies", type=int, default=6)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--duration", type=float, default=1400.0, help="s of each run (default: %(default)s)"
+    )
+    ap.add_argument(
+        "--workers", type=int, nargs="+", default=[1, 2], help="pool sizes (default: 1 2)"
+    )
+    ap.add_argument(
+        "--noise-copies", type=int, default=6, help="of each run (default: %(default)s)"
+    )
     args = ap.parse_args()
     p = plan(duration=args.duration, noise_copies=args.noise_copies)
     for profile in dict.fromkeys(c.profile for c in p.cases):

@@ -61,9 +61,13 @@ def readings(P: np.ndarray, layout) -> dict[str, np.ndarray]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("dataset", nargs="?", default="runs/paper")
-    ap.add_argument("--seed", type=int, default=100)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "dataset", nargs="?", default="runs/paper", help="a data set (default: %(default)s)"
+    )
+    ap.add_argument("--seed", type=int, default=100, help="of the folds (default: %(default)s)")
     args = ap.parse_args()
     ds = load_dataset(args.dataset)
     P, y = pattern_matrix(ds), ds.label.astype(int)

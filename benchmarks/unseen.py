@@ -28,8 +28,8 @@ Profiles 1 and 2.
   time, and HWFET then US06 at 0.6 of their speeds, each then standing still to 1400 s, at
   this severity and onset with seed 2; fitted on the whole of ``--train``.
 Then, for the methods that reason on tests (and the signature), whether training on more
-ways of driving carries over: each of those four tests fitted without and with the derived
-cycle of the other profile (``--augment``: 1->2 and 2->1 add the cycle derived from the
+ways of driving carries over: each of those four tests fitted without and with a derived
+cycle it is not tested on (``--augment``: 1->2 and 2->1 add the cycle derived from the
 profile fitted on; the derived cycles' tests add the other derived cycle).
 """
 
@@ -178,16 +178,40 @@ def choose_augmented(train, proxy, derived, augment) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--train", type=Path, default=Path("runs/paper"))
-    ap.add_argument("--test", type=Path, default=Path("runs/unseen-benchmark"))
-    ap.add_argument("--proxy", type=Path, default=Path("runs/unseen-proxy"))
-    ap.add_argument("--derived", type=Path, default=Path("runs/unseen-derived"))
-    ap.add_argument("--augment", type=Path, default=Path("runs/unseen-augment"))
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--train", type=Path, default=Path("runs/paper"), help="fitted on (default: %(default)s)"
+    )
+    ap.add_argument(
+        "--test",
+        type=Path,
+        default=Path("runs/unseen-benchmark"),
+        help="Profiles 3 and 4 at these options, made if missing (default: %(default)s)",
+    )
+    ap.add_argument(
+        "--proxy",
+        type=Path,
+        default=Path("runs/unseen-proxy"),
+        help="--choose: Profiles 1 and 2 at these options, seed 2 (default: %(default)s)",
+    )
+    ap.add_argument(
+        "--derived",
+        type=Path,
+        default=Path("runs/unseen-derived"),
+        help="--choose: the derived cycles at these options, seed 2 (default: %(default)s)",
+    )
+    ap.add_argument(
+        "--augment",
+        type=Path,
+        default=Path("runs/unseen-augment"),
+        help="the derived cycles at the training's options, seed 3 (default: %(default)s)",
+    )
     ap.add_argument("--choose", action="store_true", help="the choice on Profiles 1 and 2 alone")
-    ap.add_argument("--severity", type=float, default=0.2)
-    ap.add_argument("--onset", type=float, default=333.0)
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--severity", type=float, default=0.2, help="(default: %(default)s)")
+    ap.add_argument("--onset", type=float, default=333.0, help="s (default: %(default)s)")
+    ap.add_argument("--seed", type=int, default=1, help="of --test (default: %(default)s)")
     args = ap.parse_args()
     if args.choose:
         choose(args)
