@@ -64,6 +64,9 @@ def _diagnose(args: argparse.Namespace) -> int:
     from studies.apply import apply_model, save_model
     from studies.report import transfer_study
 
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers must be 1 or more, got {args.workers}")
+
     if args.model:
         if not args.dataset:
             raise ConfigError("--model: name the run folders to diagnose")
@@ -110,8 +113,6 @@ def table4_text(ds, out: Path, methods=None, seed: int = 0, workers: int | None 
     from studies.report import pick, table4_study
 
     workers = (os.cpu_count() or 1) if workers is None else workers
-    if workers < 1:
-        raise ConfigError(f"--workers must be 1 or more, got {workers}")
     n = len(pick(methods, layout_of(ds))) * 10
     bar = tqdm(total=n, unit="fit", disable=not sys.stderr.isatty(), desc="5x2cv")
     try:

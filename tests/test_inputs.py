@@ -217,6 +217,7 @@ def test_5x2cv_on_too_few_patterns_a_class_is_one_line(tmp_path):
 
     run_matrix(tmp_path, plan(["profile1"], ["F9:onset=2"], noise_copies=2, duration=5.0))
     one_line_error(rbs("diagnose", tmp_path), "needs 6 patterns of each class", "has 2")
+    one_line_error(rbs("diagnose", tmp_path, "--workers", 0), "--workers must be 1 or more")
 
 
 # -- fuzz ------------------------------------------------------------------------------------
