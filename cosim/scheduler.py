@@ -56,6 +56,7 @@ class Scheduler:
         self.link = Link(where, where.up, where.down)
         self.procs: list[subprocess.Popen] = []
         self.ready: set[int] = set()
+        self.heard: set[int] = set()  # said HELLO: past its start-up, SIGTERM ends it quietly
         self.reports: dict[int, dict] = {}
         self.finished = False
         self._sent = 0.0
@@ -91,6 +92,7 @@ class Scheduler:
                     f"participant {d.sender} on {self.where} says it is "
                     f"'{d.payload.decode(errors='replace')}', not '{self.names[d.sender]}'"
                 )
+            self.heard.add(d.sender)
             for i, piece in enumerate(self.pieces):
                 self.peer.send(wire.PLAN, i, len(self.pieces), piece)
         elif d.kind == wire.READY:
@@ -181,11 +183,14 @@ class Scheduler:
         """Ends every node still running and leaves the channel."""
         if not self.finished or why:
             self.peer.send(wire.ABORT, payload=(why or "the scheduler stopped").encode())
-        for proc in self.procs:
+        for i, proc in enumerate(self.procs):
             try:
                 proc.wait(timeout=5 if self.finished else 0.5)
             except subprocess.TimeoutExpired:
-                proc.terminate()
+                if i in self.heard:
+                    proc.terminate()
+                else:  # still starting up: it has written nothing, and is too early to be quiet
+                    proc.kill()
         for proc in self.procs:
             try:
                 proc.wait(timeout=5)

@@ -8,6 +8,7 @@ import random
 import signal
 import socket
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -215,3 +216,35 @@ def test_dump_and_monitor_with_no_bus_say_so_and_honour_the_timeout(tool):
     )
     assert out.returncode == 0, out.stderr
     assert "waiting for a run on" in out.stderr
+
+
+def test_a_node_still_starting_up_is_ended_outright_not_interrupted(tmp_path):
+    # a node process that has not said HELLO may still be in its start-up, where SIGTERM
+    # would interrupt it aloud ("rbs node: interrupted") on the run's stderr: the scheduler
+    # kills it outright; it has written nothing yet
+    from cosim.carriers import Inline
+    from cosim.channel import Lockstep
+    from cosim.errors import SimulationError
+    from cosim.scheduler import Scheduler
+
+    said = tmp_path / "said"
+    child = (
+        "import signal, sys, time\n"
+        "def loud(*_):\n"
+        f"    open({str(said)!r}, 'w').write('interrupted'); sys.exit(130)\n"
+        "signal.signal(signal.SIGTERM, loud)\n"
+        "time.sleep(60)\n"
+    )
+    where = Lockstep(port=free_port() + 1, loopback=True)
+
+    def spawn(name, index, run):
+        return [sys.executable, "-c", child]
+
+    scheduler = Scheduler(["bcu"], {}, where, Inline(), 0.01, spawn, startup=1.0)
+    with pytest.raises(SimulationError, match="bcu"):
+        try:
+            scheduler.start()
+        finally:
+            scheduler.close("the test stops it")
+    assert scheduler.procs[0].returncode == -signal.SIGKILL
+    assert not said.exists()
