@@ -4,14 +4,13 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
 
 from cosim.errors import ConfigError
 from studies.dataset import load_dataset
-from studies.matrix_cli import add_matrix_arguments, run_matrix_command
+from studies.matrix_cli import add_matrix_arguments, run_matrix_command, worker_count
 
 
 def add_diagnose_command(sub: argparse._SubParsersAction) -> None:
@@ -64,9 +63,7 @@ def _diagnose(args: argparse.Namespace) -> int:
     from studies.apply import apply_model, save_model
     from studies.report import transfer_study
 
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers must be 1 or more, got {args.workers}")
-
+    workers = worker_count(args.workers)  # refused before the data set is read
     if args.model:
         if not args.dataset:
             raise ConfigError("--model: name the run folders to diagnose")
@@ -89,7 +86,7 @@ def _diagnose(args: argparse.Namespace) -> int:
         print(save_model(ds, args.methods, args.save_model))
         return 0
     out = args.out or args.dataset[0] / "diagnosis"
-    print(table4_text(ds, out, args.methods, args.seed, args.workers))
+    print(table4_text(ds, out, args.methods, args.seed, workers))
     return 0
 
 
@@ -107,12 +104,13 @@ def _load(path: Path):
 
 
 def table4_text(ds, out: Path, methods=None, seed: int = 0, workers: int | None = None) -> str:
+    """Table 4 of ``ds`` by 5x2cv on ``workers`` processes (default: the CPUs), as printed."""
     from tqdm import tqdm
 
     from diagnosis.features import layout_of
     from studies.report import pick, table4_study
 
-    workers = (os.cpu_count() or 1) if workers is None else workers
+    workers = worker_count(workers)
     n = len(pick(methods, layout_of(ds))) * 10
     bar = tqdm(total=n, unit="fit", disable=not sys.stderr.isatty(), desc="5x2cv")
     try:

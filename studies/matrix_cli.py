@@ -108,6 +108,14 @@ def _fault_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def worker_count(workers: int | None) -> int:
+    """``--workers`` as given, or the number of CPUs; refused below 1."""
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if workers < 1:
+        raise ConfigError(f"--workers must be 1 or more, got {workers}")
+    return workers
+
+
 def run_matrix_command(args: argparse.Namespace) -> int:
     faults = random_pairs(args.random_pairs, args.seed) if args.random_pairs else args.faults
     p = plan(
@@ -120,9 +128,7 @@ def run_matrix_command(args: argparse.Namespace) -> int:
         args.seed,
         args.trace,
     )
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    if workers < 1:
-        raise ConfigError(f"--workers must be 1 or more, got {workers}")
+    workers = worker_count(args.workers)
     where = args.scheduler or f"{workers} local worker(s)"
     kept = fixed_onsets(faults) if args.onset is not None else []
     note = f"; {', '.join(kept)} kept at onset 0 (fixed at the start)" if kept else ""
