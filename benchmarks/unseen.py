@@ -67,6 +67,13 @@ CANDIDATES = {
 }
 
 
+DATA_SETS = (  # option, default, what it holds
+    ("--train", "runs/paper", "fitted on"),
+    ("--test", "runs/unseen-benchmark", "Profiles 3 and 4 at these options, made if missing"),
+    ("--proxy", "runs/unseen-proxy", "--choose: Profiles 1 and 2 at these options, seed 2"),
+    ("--derived", "runs/unseen-derived", "--choose: the derived cycles at these options, seed 2"),
+    ("--augment", "runs/unseen-augment", "the derived cycles at the training's options, seed 3"),
+)
 AUGMENTED = ("DMFD", "D-matrix (real-valued, Euclidean)", "D-matrix (Euclidean)", "Signature + SVM")
 
 
@@ -106,21 +113,34 @@ def derived_scenarios(folder: Path) -> list[Path]:
     return paths
 
 
-def augmentation(args):
+def derived_profiles(args) -> list[str]:
+    """The derived cycles' scenario files (written beside ``--derived``), as profiles."""
+    folder = args.derived.with_name(args.derived.name + "-cycles")
+    return [str(p) for p in derived_scenarios(folder)]
+
+
+def augmentation(args, profiles: list[str]):
     """The derived cycles at the training's options (``--augment``), made first if missing."""
-    scenarios = derived_scenarios(args.derived.with_name(args.derived.name + "-cycles"))
-    return made(args.augment, [str(p) for p in scenarios], 3, None, None)
+    return made(args.augment, profiles, 3, None, None)
+
+
+def rows(ds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A data set's pattern rows, labels and profiles."""
+    return pattern_matrix(ds), ds.label.astype(int), ds.profile
 
 
 def choose(args) -> None:
     train = load_dataset(args.train)
     proxy = made(args.proxy, ("profile1", "profile2"), 2, args.severity, args.onset)
-    scenarios = derived_scenarios(args.derived.with_name(args.derived.name + "-cycles"))
-    derived = made(args.derived, [str(p) for p in scenarios], 2, args.severity, args.onset)
-    augment = augmentation(args)
-    P, y = pattern_matrix(train), train.label.astype(int)
-    Pt, yt = pattern_matrix(proxy), proxy.label.astype(int)
-    Pd, yd = pattern_matrix(derived), derived.label.astype(int)
+    profiles = derived_profiles(args)
+    derived = made(args.derived, profiles, 2, args.severity, args.onset)
+    sets = {
+        k: rows(d)
+        for k, d in dict(
+            train=train, proxy=proxy, derived=derived, augment=augmentation(args, profiles)
+        ).items()
+    }
+    (P, y, _), (Pt, yt, _), (Pd, yd, _) = sets["train"], sets["proxy"], sets["derived"]
     print(f"{'DMFD':<38} {'1->2':>8} {'2->1':>8} {'derived':>8}   most confused")
     for name, options in CANDIDATES.items():
         accs, wrong = [], Counter()
@@ -135,15 +155,12 @@ def choose(args) -> None:
         wrong += confused(yd, p)
         top = ", ".join(f"{k} {n}" for k, n in wrong.most_common(4))
         print(f"{name:<38} " + " ".join(f"{a:6.1f} %" for a in accs) + f"   ({top})")
-    choose_augmented(train, proxy, derived, augment)
+    choose_augmented(sets, layout_of(train))
 
 
-def choose_augmented(train, proxy, derived, augment) -> None:
-    """Each method fitted without, then with, a derived cycle it is not tested on."""
-    sets = {
-        k: (pattern_matrix(d), d.label.astype(int), d.profile)
-        for k, d in dict(train=train, proxy=proxy, derived=derived, augment=augment).items()
-    }
+def choose_augmented(sets: dict, layout) -> None:
+    """Each method fitted without, then with, a derived cycle it is not tested on (``sets``:
+    the `rows` of train, proxy, derived and augment)."""
 
     def part(name, profile=None):
         P, y, profiles = sets[name]
@@ -168,7 +185,7 @@ def choose_augmented(train, proxy, derived, augment) -> None:
                 base,
                 (np.vstack([base[0], extra[0]]), np.concatenate([base[1], extra[1]])),
             ):
-                model = pick([name], layout_of(train))[name].fit(*fit)
+                model = pick([name], layout)[name].fit(*fit)
                 accs.append(100 * np.mean(model.predict(Pt) == yt))
         pairs = [
             *zip(accs[0::2], accs[1::2], strict=True),
@@ -181,33 +198,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument(
-        "--train", type=Path, default=Path("runs/paper"), help="fitted on (default: %(default)s)"
-    )
-    ap.add_argument(
-        "--test",
-        type=Path,
-        default=Path("runs/unseen-benchmark"),
-        help="Profiles 3 and 4 at these options, made if missing (default: %(default)s)",
-    )
-    ap.add_argument(
-        "--proxy",
-        type=Path,
-        default=Path("runs/unseen-proxy"),
-        help="--choose: Profiles 1 and 2 at these options, seed 2 (default: %(default)s)",
-    )
-    ap.add_argument(
-        "--derived",
-        type=Path,
-        default=Path("runs/unseen-derived"),
-        help="--choose: the derived cycles at these options, seed 2 (default: %(default)s)",
-    )
-    ap.add_argument(
-        "--augment",
-        type=Path,
-        default=Path("runs/unseen-augment"),
-        help="the derived cycles at the training's options, seed 3 (default: %(default)s)",
-    )
+    for flag, default, what in DATA_SETS:
+        ap.add_argument(
+            flag, type=Path, default=Path(default), help=f"{what} (default: %(default)s)"
+        )
     ap.add_argument("--choose", action="store_true", help="the choice on Profiles 1 and 2 alone")
     ap.add_argument("--severity", type=float, default=0.2, help="(default: %(default)s)")
     ap.add_argument("--onset", type=float, default=333.0, help="s (default: %(default)s)")
@@ -220,7 +214,7 @@ def main() -> None:
     train = load_dataset(args.train)
     text, _ = transfer_study([train], test, args.test / "diagnosis")
     print(text)
-    augment = augmentation(args)
+    augment = augmentation(args, derived_profiles(args))
     text, _ = transfer_study([train, augment], test, args.test / "diagnosis-augmented")
     print(text)
     P, y = pattern_matrix(train), train.label.astype(int)
