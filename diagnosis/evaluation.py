@@ -165,9 +165,8 @@ def cross_validate(
     """Every candidate fitted and tested on every fold (a fresh clone each time), the folds on
     ``workers`` processes (the patterns shared with them, not copied for each fold)."""
     results = {name: Result(confusion=np.zeros((len(classes),) * 2, int)) for name in candidates}
-    tasks = (delayed(_fold)(P, y, candidates, train, test) for train, test in folds)
-    run = Parallel(n_jobs=min(workers, len(folds)), return_as="generator")
-    for f, ((_, test), fold) in enumerate(zip(folds, run(tasks), strict=True)):
+    calls = [delayed(_fold)(P, y, candidates, train, test) for train, test in folds]
+    for f, ((_, test), fold) in enumerate(zip(folds, side_by_side(calls, workers), strict=True)):
         for name, (predicted, elapsed, alone) in fold.items():
             res = results[name]
             res.accuracy.append(float(np.mean(predicted == y[test])))
@@ -177,6 +176,13 @@ def cross_validate(
             if progress is not None:
                 progress(name, f)
     return results
+
+
+def side_by_side(calls: list, workers: int):
+    """The results of joblib's ``delayed`` calls, in their order, as each is ready, on up to
+    ``workers`` processes; large arrays they take are memory-mapped to the processes, not
+    copied for each call."""
+    return Parallel(n_jobs=max(1, min(workers, len(calls))), return_as="generator")(calls)
 
 
 def _fold(P, y, candidates, train, test) -> dict[str, tuple[np.ndarray, float, float]]:

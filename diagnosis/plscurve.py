@@ -6,7 +6,8 @@ The scores of a NIPALS PLS2 fit are nested: a fit to ``components`` scores gives
 first A, the scores of a fit to A (each component is found on X deflated by the ones before,
 so the rotations' first A columns depend on the first A weights and loadings alone). One
 fit a fold gives the whole curve. Method 1's and method 2's features are transforms of each
-pattern on its own, learned from nothing, so they are made once for every fold.
+pattern on its own, learned from nothing, so they are made once for every fold. The folds
+run side by side on worker processes, as Table 4's do; the curve does not depend on how many.
 """
 
 from __future__ import annotations
@@ -14,9 +15,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from joblib import delayed
 from sklearn.base import clone
 from sklearn.metrics import confusion_matrix
 
+from diagnosis.evaluation import side_by_side
 from diagnosis.mpls import MPLS
 
 COMPONENTS = 16
@@ -55,30 +58,41 @@ def curves(
     classes,
     components: int = COMPONENTS,
     at: int = 4,
+    workers: int = 1,
 ) -> dict[str, Curve]:
     """Accuracy against A for every feature set x classifier, in fold (the reduction fitted
     on the training half) and leaky (fitted on all patterns, labels included, then the
-    classifier alone cross-validated on the same folds); keys "FEATURES + CLASSIFIER"."""
+    classifier alone cross-validated on the same folds), the folds on ``workers`` processes;
+    keys "FEATURES + CLASSIFIER"."""
     out = {}
     for fname, F in features.items():
         leak = _scores(F, y, np.arange(len(y)), components)
-        runs = {f"{fname} + {c}": np.zeros((len(folds), components)) for c in classifiers}
-        leaks = {k: np.zeros((len(folds), components)) for k in runs}
-        confusion = {k: np.zeros((len(classes),) * 2, int) for k in runs}
-        for f, (train, test) in enumerate(folds):
-            scores = _scores(F, y, train, components)
-            for cname, proto in classifiers.items():
-                key = f"{fname} + {cname}"
-                for a in range(1, scores.shape[1] + 1):
-                    for s, table in ((scores, runs), (leak, leaks)):
-                        model = clone(proto).fit(s[train, :a], y[train])
-                        predicted = model.predict(s[test, :a])
-                        table[key][f, a - 1] = np.mean(predicted == y[test])
-                        if a == at and s is scores:
-                            confusion[key] += confusion_matrix(y[test], predicted, labels=classes)
-        for key in runs:
-            out[key] = Curve(runs[key], confusion[key], at, {"accuracy": leaks[key]})
+        calls = [
+            delayed(_fold)(F, leak, y, classifiers, train, test, components, at, classes)
+            for train, test in folds
+        ]
+        found = list(side_by_side(calls, workers))
+        for cname in classifiers:
+            acc, leaky, confusion = (np.array([f[cname][i] for f in found]) for i in range(3))
+            out[f"{fname} + {cname}"] = Curve(acc, confusion.sum(axis=0), at, {"accuracy": leaky})
     return out
+
+
+def _fold(F, leak, y, classifiers, train, test, components, at, classes) -> dict:
+    """One fold: by classifier, the accuracy at A = 1..components in fold and leaky, and the
+    in-fold confusion at ``at``."""
+    scores = _scores(F, y, train, components)
+    found = {}
+    for cname, proto in classifiers.items():
+        rows = {"fold": np.zeros(components), "leak": np.zeros(components)}
+        for a in range(1, scores.shape[1] + 1):
+            for s, kind in ((scores, "fold"), (leak, "leak")):
+                predicted = clone(proto).fit(s[train, :a], y[train]).predict(s[test, :a])
+                rows[kind][a - 1] = np.mean(predicted == y[test])
+                if a == at and kind == "fold":
+                    confusion = confusion_matrix(y[test], predicted, labels=classes)
+        found[cname] = (rows["fold"], rows["leak"], confusion)
+    return found
 
 
 def weak_pairs(confusion: np.ndarray, names, fewest: int = 1) -> list[tuple[str, str, int]]:

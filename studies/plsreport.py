@@ -33,9 +33,13 @@ def features(P: np.ndarray, layout) -> dict[str, np.ndarray]:
     }
 
 
-def a_curve_study(P, y, folds, classes, labels, layout, out: Path) -> tuple[str, dict]:
-    """The analysis, as printed text and a record; writes a_curve.png and a_curve.json."""
-    found = curves(features(P, layout), {"SVM": ev.svm(), "KNN": ev.knn()}, y, folds, classes)
+def a_curve_study(
+    P, y, folds, classes, labels, layout, out: Path, workers: int = 1
+) -> tuple[str, dict]:
+    """The analysis, as printed text and a record, the folds on ``workers`` processes; writes
+    a_curve.png and a_curve.json."""
+    classifiers = {"SVM": ev.svm(), "KNN": ev.knn()}
+    found = curves(features(P, layout), classifiers, y, folds, classes, workers=workers)
     record = {"A": list(range(1, COMPONENTS + 1)), "at": AT, "methods": {}}
     for name, (fname, cname) in ROWS.items():
         c = found[f"{fname} + {cname}"]

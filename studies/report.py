@@ -110,7 +110,7 @@ def table4_study(
     for pair, t in tests.items():
         text.append(f"  {pair:<60} t = {t['t']} (p {t['p_t']}), F = {t['f']} (p {t['p_f']})")
     if curve:
-        curve_text, _ = a_curve_study(P, y, folds, classes, labels, layout_of(ds), out)
+        curve_text, _ = a_curve_study(P, y, folds, classes, labels, layout_of(ds), out, workers)
         text += ["", curve_text, f"wrote {out / 'a_curve.png'}"]
     return "\n".join(text), record
 

@@ -46,3 +46,13 @@ def test_the_curve_rises_with_the_scores_and_the_leak_is_marked_apart():
     pairs = weak_pairs(c.confusion, [str(k) for k in classes])
     assert all(a != b and n >= 1 for a, b, n in pairs)
     assert [n for *_, n in pairs] == sorted((n for *_, n in pairs), reverse=True)
+
+
+def test_the_curve_is_the_same_with_its_folds_side_by_side():
+    X, y = blobs(classes=5, per=10, columns=20, seed=2)
+    classes, folds = np.unique(y), splits(y)
+    args = ({"blobs": X}, {"KNN": KNeighborsClassifier(3)}, y, folds, classes, 5)
+    one, two = curves(*args, workers=1)["blobs + KNN"], curves(*args, workers=2)["blobs + KNN"]
+    assert np.array_equal(one.accuracy, two.accuracy)
+    assert np.array_equal(one.leaky["accuracy"], two.leaky["accuracy"])
+    assert np.array_equal(one.confusion, two.confusion) and one.confusion.sum() == len(y) * 5
