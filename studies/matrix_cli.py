@@ -159,7 +159,7 @@ def run_matrix_command(args: argparse.Namespace) -> int:
     print(f"matrix done in {record['wall_time']:.1f} s")
     ds = load_dataset(args.out)
     print(sizes_text(ds))
-    detection(ds, args.profiles, args.duration)
+    detection(ds, args.profiles, args.duration, workers)
     return 0
 
 
@@ -181,13 +181,14 @@ def sizes_text(ds: Dataset) -> str:
     )
 
 
-def detection(ds: Dataset, profiles: list[str], duration: float | None) -> None:
-    """The bus monitor scored against the fault ledger (detection.json) and Figs. 13-15."""
+def detection(ds: Dataset, profiles: list[str], duration: float | None, workers: int = 1) -> None:
+    """The bus monitor scored against the fault ledger (detection.json), the patterns on
+    ``workers`` processes, and Figs. 13-15."""
     thresholds = {}
     for spec in profiles:
         s = load_scenario(spec)
         thresholds[spec] = residual_thresholds(s.replace(duration=duration or s.duration))
-    summ = summary(score(ds, thresholds))
+    summ = summary(score(ds, thresholds, workers))
     print(table(summ))
     with atomic_write(ds.path / "detection.json") as f:
         json.dump(summ, f, indent=1)

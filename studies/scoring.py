@@ -16,7 +16,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from joblib import delayed
 
+from diagnosis.evaluation import side_by_side
 from diagnosis.residuals import Thresholds, acceleration, coupling_glr, cusum_over, statistic
 from studies.dataset import Dataset
 
@@ -94,9 +96,19 @@ def score_pattern(ds: Dataset, p: int, thresholds: Thresholds) -> PatternScore:
     )
 
 
-def score(ds: Dataset, thresholds: Mapping[str, Thresholds]) -> list[PatternScore]:
-    """Every pattern's score; ``thresholds`` of the residual tests by profile name."""
-    return [score_pattern(ds, p, thresholds[ds.profiles[ds.profile[p]]]) for p in range(len(ds))]
+def score(
+    ds: Dataset, thresholds: Mapping[str, Thresholds], workers: int = 1
+) -> list[PatternScore]:
+    """Every pattern's score, in order; ``thresholds`` of the residual tests by profile name;
+    the patterns shared out to ``workers`` processes (the same scores whatever their number)."""
+    _ = ds.X  # read once here and memory-mapped to the workers, not read again by each
+    parts = np.array_split(np.arange(len(ds)), max(1, min(workers, len(ds))))
+    calls = [delayed(_score_part)(ds, part, thresholds) for part in parts]
+    return [s for found in side_by_side(calls, workers) for s in found]
+
+
+def _score_part(ds: Dataset, patterns, thresholds: Mapping[str, Thresholds]) -> list:
+    return [score_pattern(ds, p, thresholds[ds.profiles[ds.profile[p]]]) for p in patterns]
 
 
 def _delays(group: list[PatternScore], name: str) -> dict:

@@ -12,8 +12,11 @@ import pytest
 from support import rbs_cmd
 
 from cosim.errors import ConfigError
+from scenarios.nominal import residual_thresholds
+from scenarios.scenario import load_scenario
 from studies.dataset import load_dataset
 from studies.matrix import plan, run_matrix
+from studies.scoring import score, summary
 
 pytestmark = pytest.mark.slow  # each runs the testbed
 
@@ -197,6 +200,11 @@ def test_rbs_matrix_scores_detection_and_draws_the_figures(tmp_path):
     assert "X: 8 x 25 x 401" in out.stdout
     for name in ("fig13_message_rate_histogram", "fig14_residual_F2", "fig15_message_rate_F12"):
         assert (tmp_path / "figures" / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # scored on two worker processes (the CLI's default here), as on one
+    ds = load_dataset(tmp_path)
+    thresholds = {"profile2": residual_thresholds(load_scenario("profile2").replace(duration=40))}
+    assert score(ds, thresholds, workers=2) == score(ds, thresholds, workers=1)
+    assert summary(score(ds, thresholds, workers=1)) == detection
 
 
 def test_every_case_that_cannot_run_is_named_in_one_line(tmp_path):
