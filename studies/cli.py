@@ -132,7 +132,7 @@ def add_reproduce_command(sub: argparse._SubParsersAction) -> None:
         description="rbs matrix with the paper's defaults (or the options given), then "
         "rbs diagnose on the data set: detection delays, Figs. 13-15, data reduction, Table 4.",
     )
-    add_matrix_arguments(p, default_out=Path("runs/paper"))
+    add_matrix_arguments(p)
     p.set_defaults(func=_reproduce)
 
 

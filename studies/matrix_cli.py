@@ -35,15 +35,17 @@ def add_matrix_command(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_matrix_command)
 
 
-def add_matrix_arguments(
-    p: argparse.ArgumentParser, default_out: Path = Path("runs/dataset")
-) -> None:
+#: Where `rbs matrix` and `rbs reproduce` write by default: one folder for the paper's data set.
+DEFAULT_OUT = Path("runs/paper")
+
+
+def add_matrix_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--out",
         type=Path,
-        default=default_out,
+        default=DEFAULT_OUT,
         metavar="DATASET",
-        help=f"the data set folder (default: {default_out})",
+        help=f"the data set folder (default: {DEFAULT_OUT})",
     )
     p.add_argument(
         "--profiles",
