@@ -13,6 +13,7 @@ paper's 95.7 / 94.7 %.
 from __future__ import annotations
 
 import argparse
+import os
 
 import numpy as np
 from sklearn.pipeline import make_pipeline
@@ -78,6 +79,7 @@ def main() -> None:
         y,
         ev.splits(y, args.seed),
         classes,
+        workers=os.cpu_count() or 1,
     )
     shown = (1, 2, 4, 8, 16)
     print(f"{'reading + classifier':<60}" + "".join(f"{'A=' + str(a):>7}" for a in shown))

@@ -223,7 +223,7 @@ def main() -> None:
         acc = 100 * np.mean(model.predict(pattern_matrix(test)) == test.label)
         print(f"{name:<36}{acc:>8.1f} %")
     thresholds = {name: residual_thresholds(load_scenario(name)) for name in PROFILES}
-    print(table(summary(score(test, thresholds))))
+    print(table(summary(score(test, thresholds, os.cpu_count() or 1))))
 
 
 if __name__ == "__main__":
