@@ -13,7 +13,6 @@ paper's 95.7 / 94.7 %.
 from __future__ import annotations
 
 import argparse
-import os
 
 import numpy as np
 from sklearn.pipeline import make_pipeline
@@ -33,6 +32,7 @@ from diagnosis.features import (
 from diagnosis.plscurve import curves
 from diagnosis.residuals import noise_scale
 from studies.dataset import load_dataset
+from studies.matrix_cli import worker_count
 
 
 def _windows(series: np.ndarray, width: int) -> np.ndarray:
@@ -79,7 +79,7 @@ def main() -> None:
         y,
         ev.splits(y, args.seed),
         classes,
-        workers=os.cpu_count() or 1,
+        workers=worker_count(None),
     )
     shown = (1, 2, 4, 8, 16)
     print(f"{'reading + classifier':<60}" + "".join(f"{'A=' + str(a):>7}" for a in shown))

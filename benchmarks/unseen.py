@@ -36,7 +36,6 @@ profile fitted on; the derived cycles' tests add the other derived cycle).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from collections import Counter
 from pathlib import Path
@@ -52,6 +51,7 @@ from scenarios.nominal import residual_thresholds
 from scenarios.scenario import load_scenario
 from studies.dataset import load_dataset, read_record
 from studies.matrix import plan, run_matrix
+from studies.matrix_cli import worker_count
 from studies.report import class_names, pick, transfer_study
 from studies.scoring import score, summary, table
 
@@ -84,7 +84,7 @@ def made(out: Path, profiles, seed: int, severity: float | None, onset: float | 
     record = read_record(out)
     if record is None or not record.get("complete"):
         print(f"making {out}: {len(p.cases)} runs, {p.patterns} patterns")
-    run_matrix(out, p, os.cpu_count() or 1, report=print)
+    run_matrix(out, p, worker_count(None), report=print)
     return load_dataset(out)
 
 
@@ -223,7 +223,7 @@ def main() -> None:
         acc = 100 * np.mean(model.predict(pattern_matrix(test)) == test.label)
         print(f"{name:<36}{acc:>8.1f} %")
     thresholds = {name: residual_thresholds(load_scenario(name)) for name in PROFILES}
-    print(table(summary(score(test, thresholds, os.cpu_count() or 1))))
+    print(table(summary(score(test, thresholds, worker_count(None)))))
 
 
 if __name__ == "__main__":

@@ -85,6 +85,7 @@ def _fold(F, leak, y, classifiers, train, test, components, at, classes) -> dict
     found = {}
     for cname, proto in classifiers.items():
         rows = {"fold": np.zeros(components), "leak": np.zeros(components)}
+        confusion = np.zeros((len(classes),) * 2, int)  # stays so if there are fewer than at
         for a in range(1, scores.shape[1] + 1):
             for s, kind in ((scores, "fold"), (leak, "leak")):
                 predicted = clone(proto).fit(s[train, :a], y[train]).predict(s[test, :a])
