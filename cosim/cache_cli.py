@@ -1,6 +1,6 @@
-"""``rbs cache``: what the cache holds (the built FMU, nominal references, learned
-thresholds), and emptying it. Every entry is keyed by what made it, so a stale one is never
-used; clearing only frees the space (or starts afresh)."""
+"""``rbs cache``: what the cache holds (the built FMU and compiled helpers, nominal
+references, learned thresholds), and emptying it. Every entry is keyed by what made it, so a
+stale one is never used; clearing only frees the space (or starts afresh)."""
 
 from __future__ import annotations
 
@@ -15,11 +15,11 @@ def add_cache_command(sub: argparse._SubParsersAction) -> None:
         "cache",
         help="show or empty the cache of built and learned things",
         description="The cache ($RBS_CACHE_DIR, else $XDG_CACHE_HOME/rbs-testbed, else "
-        "~/.cache/rbs-testbed) holds the plant FMU built from its sources, the nominal "
-        "references of the residual test and the thresholds learned from nominal runs, each "
-        "keyed by a hash of everything that made it (sources, FMU, DBC, drive cycle, "
-        "settings). `info` lists it; `clear` empties it (everything is made again when next "
-        "needed).",
+        "~/.cache/rbs-testbed) holds the plant FMU and the compiled helpers (native/) built "
+        "from their sources, the nominal references of the residual test and the thresholds "
+        "learned from nominal runs, each keyed by a hash of everything that made it (sources, "
+        "FMU, DBC, drive cycle, settings). `info` lists it; `clear` empties it (everything is "
+        "made again when next needed).",
     )
     p.add_argument("action", choices=("info", "clear"), help="info or clear")
     p.set_defaults(func=_cache)

@@ -6,7 +6,10 @@ boundaries (all of ``dbc/rbs.dbc``), `FrameCodec` compiles that layout into one
 ``struct.Struct`` call: about ten times faster than ``Message.encode``/``decode`` and
 bit-identical to them (the tests check every message against cantools). Any other layout
 falls back to cantools itself. Encoding saturates each value to its signal's range, as an ECU
-does, so a bad value never wraps around or raises.
+does, so a bad value never wraps around or raises. Where the kernel's compiled helper is
+built (`cosim.compiled`), the same layout runs in C, bit for bit as the Python functions
+(which stay as ``py_encode``, ``py_decode`` and ``py_decode_into``, and are tested against
+it); its ``native`` codec is what the runtime's compiled loops take.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from pathlib import Path
 
 import cantools
 
+from cosim.compiled import KERNEL
 from cosim.errors import ConfigError
 
 _FORMATS = {
@@ -92,10 +96,17 @@ class FrameCodec:
         self.signals: tuple[SignalSpec, ...] = tuple(_spec(s) for s in ordered)
         self.signal_names = tuple(s.name for s in self.signals)
         self._struct = struct.Struct(fmt) if fmt else None
+        #: the compiled codec of this layout, or None (no helper, or another layout)
+        self.native = None
         if self._struct is not None:  # straight-line code for this layout, as namedtuple does
-            self.encode = self._compile_encoder()  # type: ignore[method-assign]
-            self.decode = self._compile_decoder()  # type: ignore[method-assign]
-            self.decode_into = self._compile_decoder_into()  # type: ignore[method-assign]
+            self.py_encode = self.encode = self._compile_encoder()  # type: ignore[method-assign]
+            self.py_decode = self.decode = self._compile_decoder()  # type: ignore[method-assign]
+            self.py_decode_into = self.decode_into = self._compile_decoder_into()  # type: ignore[method-assign]
+            if KERNEL is not None:
+                self.native = KERNEL.Codec(self.name, self.length, self._layout(), self.py_encode)
+                self.encode = self.native.encode  # type: ignore[method-assign]
+                self.decode = self.native.decode  # type: ignore[method-assign]
+                self.decode_into = self.native.decode_into  # type: ignore[method-assign]
         counters = [s for s in message.signals if s.name.endswith("_Counter")]
         self.counter: str | None = counters[0].name if counters else None
         #: the byte that holds the counter when it is one whole byte (read without decoding)
@@ -131,6 +142,38 @@ class FrameCodec:
             raise ValueError(f"{self.name}: {len(data)} data bytes, the DBC says {self.length}")
         return dict(self.message.decode(bytes(data), decode_choices=False))
 
+    def _clamps(self, s: SignalSpec) -> bool:
+        """Whether a signal's raw value is clamped to its range after rounding (where its
+        physical range could round past it)."""
+        return (
+            round((s.lo - s.offset) / s.scale) < s.raw_lo
+            or round((s.hi - s.offset) / s.scale) > s.raw_hi
+        )
+
+    def _layout(self) -> tuple:
+        """Every signal as the compiled codec takes it: name, bytes, signed, byte offset,
+        scale, offset, range, raw range, decoded as an integer, clamped."""
+        out = []
+        ordered = sorted(self.message.signals, key=lambda x: x.start)
+        for spec, sig in zip(self.signals, ordered, strict=True):
+            out.append(
+                (
+                    spec.name,
+                    sig.length // 8,
+                    sig.is_signed,
+                    sig.start // 8,
+                    spec.scale,
+                    spec.offset,
+                    spec.lo,
+                    spec.hi,
+                    float(spec.raw_lo),
+                    float(spec.raw_hi),
+                    spec.integer,
+                    self._clamps(spec),
+                )
+            )
+        return tuple(out)
+
     def _compile_encoder(self):
         """`encode` for a struct layout: the steps of `raw` unrolled per signal, then pack."""
         lines = ["def encode(values):", "    get = values.get"]
@@ -142,10 +185,7 @@ class FrameCodec:
                 f"        v = {lo} if v < {lo} else ({hi} if v > {hi} else 0.0)",
                 f"    r{i} = round((v - {s.offset!r}) / {s.scale!r})",
             ]
-            if (
-                round((s.lo - s.offset) / s.scale) < s.raw_lo
-                or round((s.hi - s.offset) / s.scale) > s.raw_hi
-            ):
+            if self._clamps(s):
                 lines.append(
                     f"    r{i} = {s.raw_lo} if r{i} < {s.raw_lo} else "
                     f"({s.raw_hi} if r{i} > {s.raw_hi} else r{i})"

@@ -10,7 +10,9 @@ its bits: `frame_bits` computes it exactly.
 Speed: the header (SOF .. DLC) of each identifier and DLC is worked out bit by bit once and
 cached as its CRC register, its stuffing state and its stuff bits; the data then go through
 tables 16 bits at a time (a CRC table, and a stuffing table indexed by the stuffing state and
-the chunk), and the CRC through one more stuffing table.
+the chunk), and the CRC through one more stuffing table. The kernel's compiled helper, where
+it is built, walks their 8-bit (and 7-bit) steps, which stay in the processor's cache: the
+same arithmetic a byte at a time (`keyed_bits`).
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import array
 import struct
 
 import numpy as np
+
+from cosim.compiled import KERNEL
 
 #: CRC-15/CAN generator polynomial (x^15 + x^14 + x^10 + x^8 + x^7 + x^4 + x^3 + 1)
 CRC15_POLY = 0x4599
@@ -103,8 +107,8 @@ _CRC16 = array.array(
     ),
 )
 _BYTE, _SEVEN = _stuffing(8), _stuffing(7)
-_STUFF8, _STUFF16, _STUFF15 = (
-    _packed(t) for t in (_BYTE, _then(_BYTE, _BYTE), _then(_BYTE, _SEVEN))
+_STUFF8, _STUFF16, _STUFF15, _STUFF7 = (
+    _packed(t) for t in (_BYTE, _then(_BYTE, _BYTE), _then(_BYTE, _SEVEN), _SEVEN)
 )
 _WORDS = [struct.Struct(f">{n}H").unpack_from for n in range(5)]  # big-endian 16-bit chunks
 _headers: dict[int, tuple[int, int, int]] = {}
@@ -211,3 +215,11 @@ def worst_case_bits(is_extended: bool, n_bytes: int) -> int:
     schedulability analysis: refuted, revisited and revised", Real-Time Systems 35, 2007)."""
     g = HEADER_BITS[is_extended] + 8 * n_bytes + 15
     return unstuffed_bits(is_extended, n_bytes) + (g - 1) // 4
+
+
+#: the Python loop, kept beside the compiled one that replaces it where it is built (the
+#: tests compare them)
+py_keyed_bits = keyed_bits
+if KERNEL is not None:
+    KERNEL.tables(array.array("H", _CRC8), _STUFF8, _STUFF7, _headers, _header)
+    keyed_bits = KERNEL.keyed_bits  # noqa: F811 - the same function, compiled

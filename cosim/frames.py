@@ -1,5 +1,7 @@
 """CAN frames as the kernel makes and orders them: a fast ``can.Message`` constructor, the
-canonical order of one tick's frames, and python-can filters for a set of messages."""
+canonical order of one tick's frames, and python-can filters for a set of messages. Where
+the kernel's compiled helper is built, it makes the frames (the same objects, with the same
+fields) and reads them back through the same slots."""
 
 from __future__ import annotations
 
@@ -8,6 +10,7 @@ from collections.abc import Iterable
 import can
 
 from cosim.codec import Database
+from cosim.compiled import KERNEL
 
 
 class Frame(can.Message):
@@ -57,7 +60,13 @@ def _make_frame(t: float, arbitration_id: int, is_extended: bool, data: bytes) -
 
 
 #: The fast path only while can.Message has exactly the attributes Frame.make sets.
-make_frame = Frame.make if set(can.Message.__slots__) == _KNOWN_SLOTS else _make_frame
+FAST = set(can.Message.__slots__) == _KNOWN_SLOTS
+make_frame = Frame.make if FAST else _make_frame
+#: Whether the compiled helper makes and reads the frames (it needs the fast path's slots).
+NATIVE = KERNEL is not None and FAST
+if NATIVE:
+    KERNEL.register(Frame, can.Message)
+    make_frame = KERNEL.make
 
 
 def rx_filters(db: Database, names: Iterable[str]) -> list[dict]:

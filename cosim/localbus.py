@@ -8,6 +8,10 @@ read-only (the node runtime does: hooks that change a frame return a copy).
 
 Any python-can tool can open it in the same process: ``can.Bus(interface="rbs_local",
 channel="rbs")``. Channels are process-local; frames carry the sender's timestamp.
+
+A lockstep kernel that holds every bus of a channel may clock it (`clock`): each frame sent
+is then logged once, with its sender, in the order sent, and the kernel hands a tick's log
+to the receivers itself (`cosim.lockstep`), by the same routes.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ class _Channel:
         self.buses: list[LocalBus] = []
         # the receivers of each ID: standard IDs keyed by the number, extended by (number, True)
         self.routes: dict[int | tuple[int, bool], list[LocalBus]] = {}
+        #: while a kernel clocks the channel: the frames sent, (frame, sender), in order
+        self.log: list[tuple[Message, LocalBus]] | None = None
 
     def route(self, arbitration_id: int, extended: bool) -> list[LocalBus]:
         key = (arbitration_id, True) if extended else arbitration_id
@@ -64,6 +70,9 @@ class LocalBus(BusABC):
     def send(self, msg: Message, timeout: float | None = None) -> None:
         if self._is_shutdown:
             raise can.CanOperationError("rbs_local: the bus is shut down")
+        if self._chan.log is not None:
+            self._chan.log.append((msg, self))
+            return
         route = self._chan.routes.get(msg.arbitration_id) if not msg.is_extended_id else None
         if route is None:
             route = self._chan.route(msg.arbitration_id, msg.is_extended_id)
@@ -97,3 +106,24 @@ class LocalBus(BusABC):
             if not self._chan.buses:
                 _CHANNELS.pop(self._channel_name, None)
         super().shutdown()
+
+
+def clock(buses: list[LocalBus]) -> _Channel | None:
+    """The channel of ``buses``, clocked: from now on what each of them sends goes to the
+    channel's log, ``(frame, sender)`` in the order sent, not to the receivers' queues. Only
+    where ``buses`` are every bus of one channel and none receives its own frames; else None.
+    `unclock` gives the channel back."""
+    if not buses or not all(isinstance(b, LocalBus) for b in buses):
+        return None
+    chan = buses[0]._chan
+    if chan.log is not None or any(b._own or b._queue for b in buses):
+        return None
+    if {id(b) for b in chan.buses} != {id(b) for b in buses} or len(chan.buses) != len(buses):
+        return None
+    chan.log = []
+    return chan
+
+
+def unclock(chan: _Channel) -> None:
+    """Frames sent from now on are queued for their receivers again."""
+    chan.log = None

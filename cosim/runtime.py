@@ -4,7 +4,9 @@ A `NodeRuntime` decodes the frames it receives into the node's `Inputs` (latest 
 age of every signal), runs every frame in and out through the node's hooks (the CAPL-like
 chain the fault scripts use), keeps the alive counters and the period of each message sent
 (its DBC cycle time), encodes and sends, and counts the frames that are unknown or
-malformed: those are logged and never fatal.
+malformed: those are logged and never fatal. Where the kernel's compiled helper is built
+(`cosim.compiled`), its `Port` runs the receive fast path and its ``send_due`` the transmit
+loop, bit for bit as the Python code here does.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from collections.abc import Iterable, Sequence
 import can
 
 from cosim.codec import Database, FrameCodec
-from cosim.frames import make_frame
+from cosim.compiled import KERNEL
+from cosim.frames import NATIVE, make_frame
 from cosim.node import Hook, Inputs, Node, NodeContext
 
 #: Received-frame problems a runtime counts (and logs the first few of).
@@ -39,9 +42,11 @@ class NodeRuntime:
         self.counts: Counter[str] = Counter()
         self.log = logging.getLogger(f"rbs.node.{node.name}")
         self._rx = frozenset(node.rx)
+        for name in node.rx:
+            db.codec(name)  # an unknown name fails here, naming it
         # standard frame ID -> (message, decoder into the value table, or None)
         self._subscribed = {
-            db.codec(n).frame_id: (n, db.codec(n).decode_into if node.decode_frames else None)
+            db.codec(n).frame_id: (n, _decoder(db.codec(n)) if node.decode_frames else None)
             for n in node.rx
             if not db.codec(n).is_extended
         }
@@ -51,12 +56,20 @@ class NodeRuntime:
             (period, c.name, c.frame_id, c.is_extended, c.encode, c.counter)
             for c, period in self._tx
         ]
+        # the same, with the compiled codecs, for the compiled loop
+        self._native_plan = tuple(
+            (period, c.name, c.frame_id, c.is_extended, c.native or c.encode, c.counter)
+            for c, period in self._tx
+        )
         wants = node.wants_frames
         self._wants_frames = type(node).on_frame is not Node.on_frame if wants is None else wants
-        self.rx_count = self.tx_count = 0
+        self.rx_count = self.tx_count = 0  # the frames the Python paths took in and sent
         self._outbox: list[can.Message] = []
-        for name in node.rx:
-            db.codec(name)  # an unknown name fails here, naming it
+        #: where the transmit loop puts frames: the bus's send, or a list of the kernel's
+        #: (with the tag it files them under); see `sink`
+        self._sink, self._log, self._tag = bus.send, None, None
+        self.port = None  # the compiled receive side, made at the start
+        self._sender = None  # the compiled transmit phase, made at the start without hooks
 
     def _period(self, codec: FrameCodec) -> int:
         if not codec.cycle_time:
@@ -69,22 +82,76 @@ class NodeRuntime:
             )
         return ticks
 
+    def sink(self, log: list | None, tag=None) -> None:
+        """Frames sent go to ``log`` (a list of the kernel's: ``(frame, tag)`` pairs, or
+        frames with no tag) rather than through the bus's send; None: the bus again."""
+        self._log, self._tag = log, tag
+        if self._sender is not None:
+            self._sender.sink(log, tag)
+
     def start(self, ctx: NodeContext) -> None:
         self.node.start(ctx)
         for hook in self.hooks:
             hook.on_start(self)
+        if KERNEL is not None and NATIVE:
+            general = bool(self.hooks) or self._wants_frames
+            inputs = self.inputs
+            self.port = KERNEL.Port(
+                self._subscribed,
+                inputs.values,
+                inputs.last_tick,
+                inputs.frames,
+                inputs,
+                self._general,
+                self._malformed,
+                general,
+            )
+            if not self.hooks:
+                self._sender = KERNEL.Sender(
+                    self.node.step,
+                    inputs,
+                    self.dt,
+                    self._native_plan,
+                    self._alive,
+                    self._sink,
+                    self._outbox,
+                    self._flush,
+                )
+                self._sender.sink(self._log, self._tag)
+
+    def transmitter(self):
+        """What runs this runtime's transmit phase: ``transmitter()(tick)`` does `transmit`
+        (the compiled sender where there is one)."""
+        return self._sender if self._sender is not None else self.transmit
+
+    @property
+    def received(self) -> int:
+        """Frames taken in: by `deliver`, and by the kernel's dispatch to the port."""
+        return self.rx_count + (self.port.received if self.port is not None else 0)
+
+    @property
+    def sent(self) -> int:
+        """Frames sent: by `transmit`, and by the compiled sender."""
+        return self.tx_count + (self._sender.sent if self._sender is not None else 0)
 
     # -- receive phase --------------------------------------------------------------------
 
     def deliver(self, tick: int, frames: Sequence[can.Message]) -> None:
         """Takes in the frames of the previous tick (already in canonical order)."""
+        self.rx_count += len(frames)
         if self.hooks or self._wants_frames:
-            self._deliver(tick, frames)
-            return
-        # the common case, kept short: a standard frame of a message the node receives
+            self._general(tick, frames)
+        elif self.port is not None:
+            self.inputs.tick = tick
+            self.port.deliver(tick, frames)
+        else:
+            self._fast(tick, frames)
+
+    def _fast(self, tick: int, frames: Sequence[can.Message]) -> None:
+        """The common case, kept short: a standard frame of a message the node receives
+        (the compiled `Port.deliver` does the same)."""
         inputs = self.inputs
         inputs.tick = tick
-        self.rx_count += len(frames)
         subscribed, values = self._subscribed, inputs.values
         last_tick, last_frame = inputs.last_tick, inputs.frames
         for frame in frames:
@@ -95,21 +162,21 @@ class NodeRuntime:
                 or frame.is_remote_frame
                 or frame.is_error_frame
             ):
-                self.rx_count -= 1
-                self._deliver(tick, (frame,))  # the general path sorts these out
+                self._general(tick, (frame,))  # the general path sorts these out
                 continue
             name, decode_into = entry
             if decode_into is not None:
                 try:
                     decode_into(frame.data, values)
                 except ValueError as exc:
-                    self._problem("malformed", frame, str(exc))
+                    self._malformed(frame, str(exc))
                     continue
             last_tick[name] = tick
             last_frame[name] = frame
 
-    def _deliver(self, tick: int, frames: Sequence[can.Message]) -> None:
-        """Every frame through the hooks, with every check and the node's on_frame."""
+    def _general(self, tick: int, frames: Sequence[can.Message]) -> None:
+        """Every frame through the hooks, with every check and the node's on_frame (the
+        caller has counted them)."""
         inputs = self.inputs
         inputs.tick = tick
         standard, rx, hooks, decode = (
@@ -120,7 +187,6 @@ class NodeRuntime:
         )
         values, last_tick, last_frame = inputs.values, inputs.last_tick, inputs.frames
         on_frame = self.node.on_frame if self._wants_frames else None
-        self.rx_count += len(frames)
         for frame in frames:
             if hooks:
                 frame = self._through_rx(frame)
@@ -164,6 +230,9 @@ class NodeRuntime:
         if self._wants_frames:
             self.node.on_frame(tick, frame, None)
 
+    def _malformed(self, frame: can.Message, detail: str) -> None:
+        self._problem("malformed", frame, detail)
+
     def _problem(self, kind: str, frame: can.Message, detail: str = "") -> None:
         self.counts[kind] += 1
         n = self.counts[kind]
@@ -186,12 +255,31 @@ class NodeRuntime:
 
     def transmit(self, tick: int) -> int:
         """Steps the node and sends its due messages; returns the number of frames sent."""
+        if self._sender is not None:
+            return self._sender(tick)
         t = tick * self.dt
-        for hook in self.hooks:
+        hooks = self.hooks
+        for hook in hooks:
             hook.on_tick(tick, t)
         out = self.node.step(t, self.inputs)
+        sent = self._send_due(tick, t, out)
+        self.tx_count += sent
+        if self._outbox:
+            sent += self._flush()
+        return sent
+
+    def _flush(self) -> int:
+        """Sends the extra frames of this tick (`output`), after the node's own."""
+        outbox = self._outbox[:]
+        self._outbox.clear()  # the same list: the compiled sender holds it
+        extra = sum(self._send(frame, run_hooks=False) for frame in outbox)
+        self.tx_count += extra
+        return extra
+
+    def _send_due(self, tick: int, t: float, out) -> int:
+        """The messages due this tick (the compiled `Sender` does the same without hooks)."""
         sent = 0
-        alive, send, hooks = self._alive, self.bus.send, self.hooks
+        alive, send, hooks = self._alive, self._put, self.hooks
         for period, name, frame_id, extended, encode, counter in self._plan:
             if tick % period:
                 continue
@@ -207,12 +295,6 @@ class NodeRuntime:
             else:
                 send(frame)
                 sent += 1
-        self.tx_count += sent
-        if self._outbox:
-            outbox, self._outbox = self._outbox, []
-            extra = sum(self._send(frame, run_hooks=False) for frame in outbox)
-            self.tx_count += extra
-            sent += extra
         return sent
 
     def _send(self, frame: can.Message, run_hooks: bool) -> int:
@@ -222,8 +304,16 @@ class NodeRuntime:
                 if frame is None:
                     self.counts["tx_dropped"] += 1
                     return 0
-        self.bus.send(frame)
+        self._put(frame)
         return 1
+
+    def _put(self, frame: can.Message) -> None:
+        if self._log is None:
+            self._sink(frame)
+        elif self._tag is None:
+            self._log.append(frame)
+        else:
+            self._log.append((frame, self._tag))
 
     def finish(self) -> dict:
         summary = self.node.finish()
@@ -231,6 +321,12 @@ class NodeRuntime:
         return {
             **summary,
             **({"bad_frames": problems} if problems else {}),
-            "frames_rx": self.rx_count,
-            "frames_tx": self.tx_count,
+            "frames_rx": self.received,
+            "frames_tx": self.sent,
         }
+
+
+def _decoder(codec: FrameCodec):
+    """What the receive path decodes a message with: the compiled codec where the compiled
+    `Port` runs it, else the Python function."""
+    return codec.native if codec.native is not None and NATIVE else codec.decode_into

@@ -14,6 +14,11 @@ waiting queue on. Error frames are not modelled: they pass straight through.
 Every frame's latency (from the start of the tick it was queued in to its EOF), the bus load
 and the frames delayed past their tick, dropped or still queued are counted for the run
 summary.
+
+On a clocked ``rbs_local`` channel with the kernel's compiled helper (`cosim.lockstep`), the
+runtimes put what they send in a list instead of their controllers, and `attach`ed, the
+compiled wire does both the controllers' queueing and `advance`, bit for bit as here; the
+summary reads its state back.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from operator import itemgetter
 import can
 
 from cosim.codec import Database
+from cosim.compiled import KERNEL
 from cosim.framebits import (
     IFS_BITS,
     arbitration_key,
@@ -133,6 +139,34 @@ class TimedBus:
         self.stats: dict[int, Stats] = {}
         self.window_bits: list[float] = []  # the bits the bus was busy in each window
         self.overhang = 0.0  # bits of the last frame past the end of the last tick
+        self._native = None  # the compiled wire, once attached
+
+    def attach(self, sent: list, log: list) -> None:
+        """The compiled wire from now on: it takes what the runtimes sent in a tick from
+        ``sent``, ``(frame, sender)``, and delivers into the channel's ``log``."""
+        if KERNEL is None:
+            raise RuntimeError("the compiled wire needs the kernel's compiled helper")
+        self._native = KERNEL.Wire(
+            float(self.bitrate),
+            self.dt,
+            self.tx_buffers,
+            self.window_ticks,
+            can.CanOperationError,
+            _remote_copy,
+        )
+        self._sent, self._log = sent, log
+
+    def _sync(self) -> None:
+        """The compiled wire's state, as this object's own (for the summary)."""
+        if self._native is None:
+            return
+        tick, rows, pending, wire, free_at, overhang, windows = self._native.state()
+        self.tick, self.pending, self.on_wire = tick, pending, wire
+        self.free_at, self.overhang, self.window_bits = free_at, overhang, windows
+        self.stats = {}
+        for key, values in rows.items():
+            row = self.row(key)
+            row.frames, row.bits, row.latency, row.latency_max, row.delayed, row.dropped = values
 
     def controller(self, bus: can.BusABC) -> Controller:
         return Controller(self, bus)
@@ -146,10 +180,13 @@ class TimedBus:
 
     def advance(self, tick: int) -> None:
         """Carries the bus from the start of ``tick``, whose frames are queued, to the start
-        of the next one, delivering every frame whose EOF passes in between."""
+        of the next one, delivering every frame whose EOF passes in between (attached: the
+        compiled wire)."""
+        if self._native is not None:
+            return self._native.advance(tick, self._sent, self._log)
         tick_bits = self.tick_bits
         end = (tick + 1) * tick_bits
-        pending, rate, stamp, ifs = self.pending, self.bitrate, make_frame, IFS_BITS
+        pending, ifs = self.pending, IFS_BITS
         if self.queued:
             pending += self.queued
             self.queued.clear()
@@ -165,24 +202,7 @@ class TimedBus:
             if entry is not None:  # the frame on the wire: delivered once its EOF is past
                 if eof > end:
                     break
-                frame, queue, queued = entry[1], entry[2], entry[3]
-                queue.held -= 1
-                row = queue.row
-                row.frames += 1
-                row.bits += bits
-                latency = eof - queued * tick_bits
-                row.latency += latency
-                if latency > row.latency_max:
-                    row.latency_max = latency
-                if queued != tick:
-                    row.delayed += 1
-                # a copy stamped with its EOF for the receivers: the sender may hold the frame
-                if frame.is_remote_frame:
-                    queue.bus.send(_remote_copy(frame, eof / rate))
-                else:
-                    queue.bus.send(
-                        stamp(eof / rate, frame.arbitration_id, frame.is_extended_id, frame.data)
-                    )
+                self._deliver(entry, eof, bits, tick)
                 entry = None
             if free >= end or i == n:
                 break
@@ -204,10 +224,31 @@ class TimedBus:
         self.window_bits[w] += busy + self.overhang - over
         self.overhang, self.free_at = over, free
 
+    def _deliver(self, entry: tuple, eof: float, bits: int, tick: int) -> None:
+        """The frame on the wire, its EOF past: counted, and a copy stamped with its EOF sent
+        to the receivers (the sender may hold the frame)."""
+        frame, queue, queued = entry[1], entry[2], entry[3]
+        queue.held -= 1
+        row = queue.row
+        row.frames += 1
+        row.bits += bits
+        latency = eof - queued * self.tick_bits
+        row.latency += latency
+        if latency > row.latency_max:
+            row.latency_max = latency
+        if queued != tick:
+            row.delayed += 1
+        t = eof / self.bitrate
+        if frame.is_remote_frame:
+            queue.bus.send(_remote_copy(frame, t))
+        else:
+            queue.bus.send(make_frame(t, frame.arbitration_id, frame.is_extended_id, frame.data))
+
     # -- what the run reports -------------------------------------------------------------
 
     def loads(self) -> list[float]:
         """The bus load of each whole window (all windows if none is whole)."""
+        self._sync()
         whole = self.tick // self.window_ticks
         windows = self.window_bits[:whole] if whole else self.window_bits
         span = self.window_ticks * self.tick_bits if whole else self.tick * self.tick_bits
@@ -218,6 +259,7 @@ class TimedBus:
         latency (queueing and transmission, from the start of the tick a frame was sent in
         to its EOF), and how long the frames still queued have waited, over the bus and per
         message."""
+        self._sync()
         unsent: dict[int, list] = {}  # frames still queued: count, waits' sum and maximum
         waiting = list(self.pending)
         if self.on_wire is not None:

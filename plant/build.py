@@ -13,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -25,6 +24,8 @@ import fmpy
 from cosim import __version__
 from cosim.errors import BuildError
 from cosim.files import atomic_write
+from cosim.native import compiler as find_compiler
+from cosim.native import compiler_key
 from cosim.paths import cache_dir
 from plant import model_description
 
@@ -72,28 +73,6 @@ def platform_folder() -> tuple[str, str]:
     raise BuildError(f"building the FMU on {system} is not supported (Linux and macOS are)")
 
 
-def find_compiler(cc: str | None = None) -> str:
-    """The C compiler to use: ``cc``, else ``$CC``, else the first of cc, gcc, clang found."""
-    candidates = (
-        [cc] if cc else ([os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc", "clang"])
-    )
-    for name in candidates:
-        path = shutil.which(name)
-        if path:
-            return path
-    raise BuildError(
-        f"no C compiler found (tried {', '.join(candidates)}): install gcc or clang, or set CC"
-    )
-
-
-def _compiler_identity(compiler: str) -> str:
-    try:
-        out = subprocess.run([compiler, "--version"], capture_output=True, text=True, check=True)
-    except (OSError, subprocess.CalledProcessError) as exc:
-        raise BuildError(f"C compiler {compiler} does not run: {exc}") from exc
-    return out.stdout.splitlines()[0] if out.stdout else compiler
-
-
 def sources_key() -> str:
     """Hash of the sources and the build recipe."""
     h = hashlib.sha256()
@@ -106,8 +85,7 @@ def sources_key() -> str:
 
 def cache_key(compiler: str) -> str:
     """Hash of the sources and the build recipe, then of the compiler."""
-    identity = hashlib.sha256(_compiler_identity(compiler).encode()).hexdigest()
-    return f"{sources_key()}-{identity[:8]}"
+    return f"{sources_key()}-{compiler_key(compiler)}"
 
 
 def fmu_path(cache: Path | None = None, cc: str | None = None, rebuild: bool = False) -> Path:

@@ -4,7 +4,9 @@
 fmpy's ``FMU2Slave``, sets parameters in initialisation mode, then on each call of `step`
 writes every input, calls ``fmi2DoStep`` at the communication point ``t0 + k h`` and reads
 every output. Inputs and outputs live in preallocated ctypes buffers (viewed as NumPy arrays),
-so a step costs three FMI calls and no Python allocation.
+so a step costs the FMI calls and no Python allocation; with the compiled stepper
+(``plant/native/fmistep.c``, built at first use) those calls are made from C in one Python
+call, else through ctypes one by one.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from fmpy.logging import addLoggerProxy  # formats the FMU's printf-style messag
 
 from cosim.errors import ConfigError, SimulationError
 from plant.build import fmu_path
+from plant.stepper import stepper
 
 log = logging.getLogger("plant.fmu")
 
@@ -116,6 +119,7 @@ class Plant:
         self._do_step = self._fmu.dll.fmi2DoStep
         self._writes = self._calls(self._inputs, "Set")
         self._reads = self._calls(self._outputs, "Get")
+        self._stepper = stepper(self._fmu.component, self._do_step, self._writes, self._reads)
         self._out_index = {
             n: (t, i) for t, (names, _) in self._outputs.items() for i, n in enumerate(names)
         }
@@ -241,18 +245,16 @@ class Plant:
         """Writes all inputs, advances one communication step, reads all outputs.
 
         The hot path calls the FMI functions fmpy loaded (with the argument types fmpy gave
-        them) directly, checking each status as fmpy's wrapper would."""
-        c = self._fmu.component
-        for call, refs, n, values in self._writes:
-            if call(c, refs, n, values) > 1:
-                self._failed(call)
-        status = self._do_step(c, self.start_time + self.steps * self.step_size, self.step_size, 1)
-        if status > 1:
-            self._failed(self._do_step)
-        self.steps += 1
-        for call, refs, n, values in self._reads:
-            if call(c, refs, n, values) > 1:
-                self._failed(call)
+        them) directly, checking each status as fmpy's wrapper would: from C in one call
+        where the compiled stepper is built."""
+        failed = self._stepper.step(self.start_time + self.steps * self.step_size, self.step_size)
+        if failed < 0:
+            self.steps += 1
+            return
+        if failed > len(self._writes):
+            self.steps += 1  # fmi2DoStep returned: the FMU's time moved on, a read failed
+        calls = [c[0] for c in self._writes] + [self._do_step] + [c[0] for c in self._reads]
+        self._failed(calls[failed])
 
     def _failed(self, call) -> None:
         raise self._error(FMICallException(function=call.__name__, status=3))

@@ -18,6 +18,9 @@ from plant.instance import Plant
 from plant.metrics import Metrics
 
 TRUTH_FILE = "truth.parquet"
+#: Ticks of sensor noise drawn at once: the same samples, in the same order, as drawn tick
+#: by tick (a generator's normal draws fill an array one after the other).
+NOISE_BLOCK = 1024
 
 #: Sensor frames: DBC signal -> (FMU output, offset added). Temperatures go on the bus in degC.
 SENSORS: dict[str, dict[str, tuple[str, float]]] = {
@@ -163,22 +166,16 @@ class PlantNode(Node):
         return out
 
     def _sensors(self) -> dict[str, dict[str, float]]:
-        """Every sensor frame's values, offset, and noisy where the run asks for it."""
+        """Every sensor frame's values, offset, and noisy where the run asks for it: each
+        value ``x = y + offset``, then ``x += |x| n`` with the next noise sample ``n``."""
         y = self._real.tolist() + self._bool.tolist()
-        noise = None
-        if self.noise:
-            noise = (self.rng.standard_normal(self._n_noisy) * NOISE_SCALE).tolist()
-        out, i = {}, 0
-        for msg, signals in self._frames:
-            frame = {}
-            for sig, index, offset, noisy in signals:
-                x = y[index] + offset
-                if noisy and noise is not None:
-                    x += abs(x) * noise[i]
-                    i += 1
-                frame[sig] = x
-            out[msg] = frame
-        return out
+        if not self.noise:
+            return self._clean(y)
+        if self._row == len(self._block):
+            draws = self.rng.standard_normal((NOISE_BLOCK, self._n_noisy)) * NOISE_SCALE
+            self._block, self._row = draws.tolist(), 0
+        self._row += 1
+        return self._noisy(self._block[self._row - 1], y)
 
     def _write_truth(self) -> None:
         """truth.parquet: the plant's own values of its monitored signals, before sensor
@@ -203,6 +200,9 @@ class PlantNode(Node):
                 signals.append((sig, index, offset, sig not in EXACT))
             self._frames.append((msg, signals))
         self._n_noisy = sum(s[-1] for _, signals in self._frames for s in signals)
+        self._clean, self._noisy = _compiled(self._frames, noisy=False), _compiled(self._frames)
+        self._block: list[list[float]] = []  # noise samples of the ticks ahead, a row a tick
+        self._row = 0
 
     # -- Tunable: the FMU's parameters while it runs ---------------------------------------
 
@@ -225,3 +225,24 @@ class PlantNode(Node):
             self._write_truth()
         self.plant.close()
         return summary
+
+
+def _compiled(frames: list[tuple[str, list]], noisy: bool = True):
+    """`PlantNode._sensors` for one layout as straight-line code (as the codec compiles its
+    messages): ``sensors(noise, y)`` with the noise, ``sensors(y)`` without."""
+    lines = ["def sensors(noise, y):" if noisy else "def sensors(y):"]
+    items, i, j = [], 0, 0
+    for msg, signals in frames:
+        fields = []
+        for sig, index, offset, is_noisy in signals:
+            lines.append(f"    x{j} = y[{index}] + {offset!r}")
+            if noisy and is_noisy:
+                lines.append(f"    x{j} += abs(x{j}) * noise[{i}]")
+                i += 1
+            fields.append(f"{sig!r}: x{j}")
+            j += 1
+        items.append(f"{msg!r}: {{{', '.join(fields)}}}")
+    lines.append(f"    return {{{', '.join(items)}}}")
+    namespace: dict = {}
+    exec("\n".join(lines), namespace)  # noqa: S102 - source built above from the layout
+    return namespace["sensors"]
