@@ -1,5 +1,6 @@
 """The capture: eight scenarios run through `rbs run`, and the SHA-256 of every file each
-writes but its manifest (which holds wall times and versions). Run it before and after a
+writes but its manifest (which holds wall times and versions), an ASC trace but for
+its first line (the wall-clock date). Run it before and after a
 change to the kernel, the nodes or the codec: the same lines mean the same bytes.
 
 The eight cover both buses (the timed one at 500 kbit/s and the ideal one), noise in the
@@ -17,10 +18,11 @@ first (`rbs run --monitor` does that on a cold cache).
 from __future__ import annotations
 
 import argparse
-import hashlib
 import subprocess
 import sys
 from pathlib import Path
+
+from cosim.traces import digest
 
 #: name: the arguments of `rbs run` after the scenario
 SCENARIOS = {
@@ -46,8 +48,7 @@ def capture(out: Path, seconds: float) -> list[str]:
         subprocess.run(argv, check=True, stdout=subprocess.DEVNULL)
         for path in sorted(folder.iterdir()):
             if path.name != "manifest.json":
-                digest = hashlib.sha256(path.read_bytes()).hexdigest()
-                lines.append(f"{digest}  {name}/{path.name}")
+                lines.append(f"{digest(path)}  {name}/{path.name}")
     return lines
 
 

@@ -8,6 +8,7 @@ PCAN's TRC, CSV, and MF4 to read where asammdf is installed.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import struct
 import zlib
@@ -89,6 +90,15 @@ class TraceFile:
             return self.path
         self.part.unlink(missing_ok=True)
         return None
+
+
+def digest(path: str | Path) -> str:
+    """The SHA-256 of a run's file, but for the first line of an ASC trace: the wall-clock
+    ``date`` python-can's writer puts there. The same run gives the same digest."""
+    data = Path(path).read_bytes()
+    if Path(path).suffix.lower() == ".asc" and data.startswith(b"date "):
+        data = data[data.find(b"\n") + 1 :]
+    return hashlib.sha256(data).hexdigest()
 
 
 def read(path: str | Path) -> Iterator[can.Message]:

@@ -7,7 +7,8 @@ cannot be pulled.
 - The base: ``docker/Dockerfile``'s pinned ``python:3.11.13-slim-bookworm`` if it is there or
   can be pulled; else a stand-in made here of Debian's own packages, as close to it as
   Debian gets: ``debootstrap --variant=minbase`` of bookworm with python3, python3-venv,
-  python3-pip and ca-certificates, from the mirror this machine's apt uses, with this
+  python3-pip, ca-certificates and libpython3-dev (the headers the official image has, for
+  the build stage's compiled helpers), from the mirror this machine's apt uses, with this
   machine's CA bundle (pip in the build verifies the index with it), imported with
   ``docker import``.
 - The compose tool: ``docker compose`` (v2) where it exists, else ``docker-compose`` (v1).
@@ -25,11 +26,13 @@ import subprocess
 import sys
 import tempfile
 import time
+import zlib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-STAND_IN = "rbs-testbed-base:bookworm"
-PACKAGES = "python3,python3-venv,python3-pip,ca-certificates"
+PACKAGES = "python3,python3-venv,python3-pip,ca-certificates,libpython3-dev"
+#: the stand-in's tag, named by its packages: a stand-in made with other packages is not it
+STAND_IN = f"rbs-testbed-base:bookworm-{zlib.crc32(PACKAGES.encode()):08x}"
 CA_BUNDLE = Path("/etc/ssl/certs/ca-certificates.crt")
 PULL_TIMEOUT = 120.0
 
