@@ -8,13 +8,10 @@ from typing import Any, Literal
 import can
 
 from cosim.errors import ConfigError, SimulationError
+from cosim.options import BACKENDS, DEFAULT_PORT, IN_PROCESS, MULTI_PROCESS
 from cosim.timedbus import DEFAULT_BITRATE, DEFAULT_TX_BUFFERS
 
-#: Backends that run every node in this process.
-IN_PROCESS = ("rbs_local", "virtual")
-#: Backends with one process per node.
-MULTI_PROCESS = ("udp_multicast", "socketcan")
-BACKENDS = IN_PROCESS + MULTI_PROCESS
+__all__ = ["BACKENDS", "DEFAULT_CHANNEL", "DEFAULT_PORT", "IN_PROCESS", "MULTI_PROCESS", "BusSpec"]
 
 
 @dataclass
@@ -81,9 +78,6 @@ class BusSpec:
             ) from None
 
 
-#: The data port of a multi-process run where none is given (python-can's tools look here);
-#: its lockstep channel is on the port above it.
-DEFAULT_PORT = 43113
 DEFAULT_CHANNEL = {
     "rbs_local": "rbs",
     "virtual": "rbs",

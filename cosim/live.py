@@ -1,5 +1,5 @@
-"""Joining a running bus from another process (``rbs dump``, ``rbs monitor``): the shared
-command-line options, and what such a tool hears.
+"""Joining a running bus from another process (``rbs dump``, ``rbs monitor``): what such a
+tool hears (its command-line options are `cosim.options.add_live_bus_arguments`).
 
 On a multi-process run a tool follows the run's lockstep channel (`cosim.follower`): every
 frame comes with the tick it was sent in, so the tool runs on the run's own clock, however
@@ -17,44 +17,13 @@ from collections.abc import Callable
 
 import can
 
-from cosim.bus import DEFAULT_PORT, BusSpec
+from cosim.bus import BusSpec
 from cosim.channel import Lockstep
-from cosim.cli import from_env
 from cosim.errors import ConfigError
 from cosim.follower import Follower
+from cosim.options import LIVE_BUSES
 
-LIVE_BUSES = ("udp_multicast", "socketcan")
 DECIDE = 1.0  # s of frames without lockstep traffic after which a bus is taken as foreign
-
-
-def add_live_bus_arguments(p: argparse.ArgumentParser) -> None:
-    """--bus, --channel, --port of a running bus (defaults from $RBS_BUS, $RBS_CHANNEL,
-    $RBS_PORT) and --timeout."""
-    p.add_argument(
-        "--bus",
-        default=from_env("RBS_BUS", "udp_multicast"),
-        help="the interface of the running bus: udp_multicast or socketcan "
-        "(default: $RBS_BUS, else udp_multicast)",
-    )
-    p.add_argument(
-        "--channel",
-        default=from_env("RBS_CHANNEL"),
-        help="channel (default: $RBS_CHANNEL, else 239.74.163.2 or vcan0)",
-    )
-    p.add_argument(
-        "--port",
-        type=int,
-        default=from_env("RBS_PORT", DEFAULT_PORT),
-        help=f"the run's data port; its lockstep channel is on the next (default: $RBS_PORT, "
-        f"else {DEFAULT_PORT})",
-    )
-    p.add_argument(
-        "--timeout",
-        type=float,
-        metavar="S",
-        help="stop once nothing has been heard for S seconds, before the first frame too "
-        "(default: a run's end, else Ctrl-C)",
-    )
 
 
 class Live:

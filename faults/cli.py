@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from faults.catalog import CATALOG
-
 
 def add_faults_command(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -24,6 +22,8 @@ def add_faults_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _faults(args: argparse.Namespace) -> int:
+    from faults.catalog import CATALOG  # the scripts and the kernel: not for --help
+
     for cls in CATALOG.values():
         params = ", ".join(f"{k}={p.default:g}" for k, p in cls.spec().items())
         print(f"{cls.name:<4} {cls.description} [node {cls.node}, {cls.target}]")

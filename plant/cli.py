@@ -1,17 +1,13 @@
-"""The plant's sub-commands of ``rbs``: ``rbs fmu`` and ``rbs plant``."""
+"""The plant's sub-commands of ``rbs``: ``rbs fmu`` and ``rbs plant``. Only their parsers
+are made at import (``rbs --help``): fmpy, numpy and the plant load when a command runs."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from fmpy.validation import validate_fmu
-
 from cosim.errors import ConfigError
-from plant import bench
-from plant.bench import MANOEUVRES
-from plant.build import fmu_path
-from plant.instance import Plant
+from plant.manoeuvres import MANOEUVRES
 
 
 def add_fmu_command(sub: argparse._SubParsersAction) -> None:
@@ -30,6 +26,10 @@ def add_fmu_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _fmu(args: argparse.Namespace) -> int:
+    from fmpy.validation import validate_fmu
+
+    from plant.build import fmu_path
+
     path = fmu_path(cc=args.cc, rebuild=args.rebuild)
     problems = validate_fmu(str(path))
     for problem in problems:
@@ -77,13 +77,17 @@ def add_plant_command(sub: argparse._SubParsersAction) -> None:
 def _plant(args: argparse.Namespace) -> int:
     if not args.step > 0:
         raise ConfigError(f"--step must be positive, got {args.step}")
+    from plant import bench
+    from plant.build import fmu_path
+    from plant.instance import Plant
+
     fmu = fmu_path()
     with Plant(fmu) as p:
         mass = p.parameter("vehicle_mass")
     print(f"plant FMU {fmu.name}: vehicle mass {mass:.0f} kg")
     records = []
-    for name in args.manoeuvres or list(bench.MANOEUVRES):
-        record = bench.run(bench.MANOEUVRES[name], fmu, step=args.step)
+    for name in args.manoeuvres or list(MANOEUVRES):
+        record = bench.run(MANOEUVRES[name], fmu, step=args.step)
         bench.write_csv(record, args.out / f"{name}.csv")
         records.append(record)
         print(f"  {name:<13} {bench.summary(record, mass)}")

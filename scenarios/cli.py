@@ -1,30 +1,21 @@
 """``rbs run`` (one scenario on the bus, written to a run folder) and ``rbs node`` (one node
-of a multi-process run, as the scheduler starts it)."""
+of a multi-process run, as the scheduler starts it). Only their parsers are made at import
+(``rbs --help``): the kernel, the nodes and the monitors load when a command runs."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from tqdm import tqdm
-
-from cosim.bus import DEFAULT_PORT, MULTI_PROCESS, BusSpec
-from cosim.channel import Lockstep
 from cosim.cli import from_env
-from cosim.dump import Dump
 from cosim.errors import ConfigError
-from cosim.node_process import die_with_parent
-from cosim.runfolder import RunFolder
-from cosim.timedbus import DEFAULT_TX_BUFFERS
-from cosim.traces import formats
-from diagnosis.online.monitor import BusMonitor
-from diagnosis.online.residual_node import ResidualMonitor
-from scenarios.nominal import rate_thresholds, reference, residual_thresholds
-from scenarios.options import bitrate, port_of, scenario_arguments, scenario_from
-from scenarios.plan import NODES, build, never_fire
-from scenarios.run import run, serve_node
-from scenarios.summary import bus_text, heard_text, summary_text
+from cosim.options import DEFAULT_PORT, DEFAULT_TX_BUFFERS, MULTI_PROCESS
+from scenarios.options import NODES, bitrate, port_of, scenario_arguments, scenario_from
+
+if TYPE_CHECKING:
+    from cosim.bus import BusSpec
 
 
 def add_run_command(sub: argparse._SubParsersAction) -> None:
@@ -149,6 +140,10 @@ def add_node_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _node(args: argparse.Namespace) -> int:
+    from cosim.channel import Lockstep
+    from cosim.node_process import die_with_parent
+    from scenarios.run import serve_node
+
     if args.parent is not None:
         die_with_parent(args.parent)
     index = NODES.index(args.name) if args.index is None else args.index
@@ -162,6 +157,14 @@ def _node(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from cosim.dump import Dump
+    from cosim.runfolder import RunFolder
+    from cosim.traces import formats
+    from scenarios.plan import build, never_fire
+    from scenarios.run import run
+
     scenario = scenario_from(args)
     bus, external = _bus_of(args)
     plan = build(scenario)
@@ -209,6 +212,8 @@ def _run(args: argparse.Namespace) -> int:
 
 def _bus_of(args: argparse.Namespace) -> tuple[BusSpec, bool]:
     """The bus the options name, and whether its nodes are started elsewhere."""
+    from cosim.bus import BusSpec
+
     if args.realtime is not None and not args.realtime > 0:
         raise ConfigError(f"--realtime must be positive, got {args.realtime}")
     if not args.wait > 0:
@@ -227,6 +232,8 @@ def _bus_of(args: argparse.Namespace) -> tuple[BusSpec, bool]:
 
 
 def _report(result, scenario, backend: str, db, monitors) -> str:
+    from scenarios.summary import bus_text, summary_text
+
     lines = [
         f"{scenario.name}: {scenario.duration:g} s on {backend} in {result.wall_time:.1f} s "
         f"({scenario.duration / result.wall_time:.0f}x real time)",
@@ -241,12 +248,18 @@ def _report(result, scenario, backend: str, db, monitors) -> str:
 
 def _monitors(scenario, db, bus: BusSpec) -> list:
     """The bus monitor and the residual test, with thresholds learned from nominal runs."""
+    from diagnosis.online.monitor import BusMonitor
+    from diagnosis.online.residual_node import ResidualMonitor
+    from scenarios.nominal import rate_thresholds, reference, residual_thresholds
+
     rates = rate_thresholds(scenario, bus.bitrate)
     ref, th = reference(scenario), residual_thresholds(scenario, copies=False)
     return [BusMonitor(db, rates, bitrate=bus.bitrate), ResidualMonitor(db, ref, th)]
 
 
 def _alarms_text(monitors: list, heard: dict) -> str:
+    from scenarios.summary import heard_text
+
     alarms = sorted(a for m in monitors for a in m.alarms)
     lines = [f"  bus monitor: {len(alarms)} alarm(s)", heard_text(heard)]
     first: dict[tuple[str, str], object] = {}

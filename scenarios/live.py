@@ -1,6 +1,7 @@
 """The commands that join a running bus from another process: ``rbs dump`` (the frames
 candump-style, decoded by the DBC, or logged to a trace) and ``rbs monitor`` (the bus
-monitor's alarms as they happen)."""
+monitor's alarms as they happen). Only their parsers are made at import (``rbs --help``):
+python-can, the kernel and the monitor load when a command runs."""
 
 from __future__ import annotations
 
@@ -11,17 +12,8 @@ import time
 from pathlib import Path
 
 from cosim.cli import from_env
-from cosim.codec import load_file
-from cosim.dump import line
 from cosim.errors import ConfigError
-from cosim.feed import Feed
-from cosim.live import Live, add_live_bus_arguments
-from cosim.timedbus import DEFAULT_BITRATE
-from cosim.traces import TraceFile
-from diagnosis.online.monitor import BusMonitor
-from scenarios.nominal import rate_thresholds
-from scenarios.replay import monitor_trace
-from scenarios.scenario import VEHICLE_DBC, load_scenario
+from cosim.options import DEFAULT_BITRATE, add_live_bus_arguments
 
 
 def add_dump_command(sub: argparse._SubParsersAction) -> None:
@@ -40,7 +32,6 @@ def add_dump_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--dbc",
         type=Path,
-        default=VEHICLE_DBC,
         metavar="FILE",
         help="the DBC that decodes the frames (default: the testbed's dbc/rbs.dbc)",
     )
@@ -57,7 +48,13 @@ def add_dump_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _dump(args: argparse.Namespace) -> int:
-    db = load_file(args.dbc)
+    from cosim.codec import load_file
+    from cosim.dump import line
+    from cosim.live import Live
+    from cosim.traces import TraceFile
+    from scenarios.scenario import VEHICLE_DBC
+
+    db = load_file(args.dbc or VEHICLE_DBC)
     live = Live(args, db, rejoin=args.log is None)  # a trace keeps the clock it began on
     trace = TraceFile(args.log) if args.log is not None else None
     seen, keep = [0], False
@@ -167,9 +164,18 @@ def _trace_arguments(p: argparse.ArgumentParser) -> None:
 
 def _monitor(args: argparse.Namespace) -> int:
     if args.trace is not None:
+        from scenarios.replay import monitor_trace
+
         return monitor_trace(args)
     if not args.speed > 0:
         raise ConfigError(f"--speed must be positive, got {args.speed}")
+    from cosim.codec import load_file
+    from cosim.feed import Feed
+    from cosim.live import Live
+    from diagnosis.online.monitor import BusMonitor
+    from scenarios.nominal import rate_thresholds
+    from scenarios.scenario import load_scenario
+
     scenario = load_scenario(args.scenario or "profile1")
     db = load_file(args.dbc or scenario.dbc)
     thresholds = rate_thresholds(scenario)

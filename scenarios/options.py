@@ -1,22 +1,24 @@
 """The command-line options that say which scenario and which bus, shared by ``rbs run``,
-``rbs node`` and ``rbs monitor``, and the scenario they make."""
+``rbs node`` and ``rbs monitor``, and the scenario they make. Making the parsers loads
+nothing heavy (``rbs --help``): the scenario's modules load when a command reads one."""
 
 from __future__ import annotations
 
 import argparse
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from cosim.bus import BACKENDS
 from cosim.cli import from_env
 from cosim.errors import ConfigError
-from scenarios.scenario import (
-    Scenario,
-    check_duration,
-    check_faults,
-    check_seed,
-    load_scenario,
-)
+from cosim.options import BACKENDS, DEFAULT_PORT
+
+if TYPE_CHECKING:
+    from scenarios.scenario import Scenario
+
+#: The nodes of a run by name, in their order: the driver, the six ECUs and the plant
+#: (`scenarios.plan` builds each; the kernel adds the logger).
+NODES = ("driver", "ptc", "bcu", "engine_ecu", "motor1_cu", "motor2_cu", "brake_cu", "plant")
 
 
 def scenario_arguments(p: argparse.ArgumentParser, bus: str = "rbs_local") -> None:
@@ -67,13 +69,16 @@ def scenario_arguments(p: argparse.ArgumentParser, bus: str = "rbs_local") -> No
     p.add_argument(
         "--port",
         type=int,
-        default=from_env("RBS_PORT", 43113),
+        default=from_env("RBS_PORT", DEFAULT_PORT),
         help="udp_multicast port of the data bus; control uses the next two "
-        "(default: $RBS_PORT, else 43113, where `rbs dump` and python-can's tools look)",
+        f"(default: $RBS_PORT, else {DEFAULT_PORT}, where `rbs dump` and python-can's tools "
+        "look)",
     )
 
 
 def scenario_from(args: argparse.Namespace) -> Scenario:
+    from scenarios.scenario import check_duration, check_faults, check_seed, load_scenario
+
     scenario = load_scenario(args.scenario)
     changes: dict = {}
     if args.duration is not None:

@@ -41,12 +41,13 @@ from plant.build import fmu_path
 from plant.instance import built_parameters, parameter_ranges
 from plant.node import PlantNode
 from scenarios.cycles import Cycle
+from scenarios.options import NODES
 from scenarios.scenario import MAX_GRADE, Scenario, check_duration, check_seed, run_name
 
 FORMAT = 1
 
-#: The nodes of a run and how each is made from its plan: the driver, the six ECUs and the
-#: plant (the kernel adds the logger).
+#: How each node of a run (`NODES`, in their order) is made from its plan: the driver, the six
+#: ECUs and the plant (the kernel adds the logger).
 BUILDERS = {
     "driver": lambda p: Driver(p.scenario.cycle, p.calibration),
     "ptc": lambda p: PowertrainController(p.calibration),
@@ -63,7 +64,6 @@ BUILDERS = {
         cycle=p.scenario.cycle,
     ),
 }
-NODES = tuple(BUILDERS)
 
 
 @dataclass(frozen=True)

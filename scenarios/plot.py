@@ -5,6 +5,8 @@ charge; the motor, engine and friction-brake torque demands; the frames of every
 each 1 s window. A fault's onset is a line across them all and the first alarm of each test
 and message a mark. From a run folder (signals.parquet, its plan's drive cycle, its ledger
 and the monitor's files) or from any trace, decoded by the DBC and sampled every 0.1 s.
+Only the parser is made at import (``rbs --help``): numpy, python-can and matplotlib load
+when a plot is drawn.
 """
 
 from __future__ import annotations
@@ -12,16 +14,13 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from cosim.codec import Database, load_file
 from cosim.errors import ConfigError
 from cosim.files import save_figure
-from cosim.measurement import SAMPLE_PERIOD
-from cosim.traces import READERS, read
-from scenarios.plan import scenario_of
-from scenarios.scenario import VEHICLE_DBC
+
+if TYPE_CHECKING:
+    from cosim.codec import Database
 
 SPEED, SOC = "Vehicle_Speed", "Battery_SOC"
 TORQUES = (
@@ -51,6 +50,10 @@ def add_plot_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _plot(args: argparse.Namespace) -> int:
+    from cosim.codec import load_file
+    from cosim.traces import READERS
+    from scenarios.scenario import VEHICLE_DBC
+
     source: Path = args.source
     if source.is_dir():
         data = _from_run(source)
@@ -76,7 +79,10 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _from_run(run: Path) -> dict:
+    import numpy as np
     import pyarrow.parquet as pq
+
+    from scenarios.plan import scenario_of
 
     if not (run / "signals.parquet").exists():
         raise ConfigError(f"{run}: not a run folder (no signals.parquet)")
@@ -98,6 +104,11 @@ def _from_run(run: Path) -> dict:
 def _from_trace(trace: Path, db: Database) -> dict:
     """Every signal of the DBC sampled every 0.1 s (held between frames), the frames of
     every message per 1 s window."""
+    import numpy as np
+
+    from cosim.measurement import SAMPLE_PERIOD
+    from cosim.traces import read
+
     values: dict[str, float] = {}
     rows: list[dict] = []
     counts: dict[str, dict[int, int]] = {}
@@ -154,6 +165,7 @@ def _marks(run: Path) -> dict:
 
 def draw(data: dict, extra: list[str], out: Path, title: str) -> Path:
     import matplotlib.pyplot as plt
+    import numpy as np
 
     s, t = data["signals"], data["t"]
     n = 4 + bool(extra)

@@ -1,5 +1,6 @@
 """``rbs diagnose`` and ``rbs reproduce``: the paper's diagnosis study on data sets made by
-``rbs matrix``, and the whole paper in one command."""
+``rbs matrix``, and the whole paper in one command. Only their parsers are made at import
+(``rbs --help``): the methods and the data sets load when a command runs."""
 
 from __future__ import annotations
 
@@ -9,7 +10,6 @@ import time
 from pathlib import Path
 
 from cosim.errors import ConfigError
-from studies.dataset import load_dataset
 from studies.matrix_cli import add_matrix_arguments, run_matrix_command, worker_count
 
 
@@ -92,6 +92,8 @@ def _diagnose(args: argparse.Namespace) -> int:
 
 def _load(path: Path):
     """A data set, or what is done of one (saying what is missing)."""
+    from studies.dataset import load_dataset
+
     ds = load_dataset(path, partial=True)
     if ds.failed:
         shown = ", ".join(ds.failed[:6]) + (", ..." if len(ds.failed) > 6 else "")
@@ -137,6 +139,8 @@ def add_reproduce_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    from studies.dataset import load_dataset
+
     started = time.monotonic()
     code = run_matrix_command(args)
     if code:

@@ -41,10 +41,8 @@ from scenarios.scenario import check_duration, load_scenario
 from studies import cases as records
 from studies import dataset
 from studies.cases import NOMINAL, Case, case_seed
+from studies.defaults import NOISE_COPIES, PROFILES
 from studies.executor import Executor
-
-PROFILES = ("profile1", "profile2")
-NOISE_COPIES = 6  # patterns a run
 
 
 @dataclass

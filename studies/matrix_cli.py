@@ -1,4 +1,6 @@
-"""``rbs matrix``: the paper's data set, in parallel, resumable, with detection scores."""
+"""``rbs matrix``: the paper's data set, in parallel, resumable, with detection scores. Only
+the parser is made at import (``rbs --help``): the studies, the methods and the testbed load
+when the command runs."""
 
 from __future__ import annotations
 
@@ -7,15 +9,14 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cosim.errors import ConfigError
 from cosim.files import atomic_write
-from scenarios.nominal import residual_thresholds
-from scenarios.scenario import load_scenario
-from studies.dataset import ARRAYS, Dataset, load_dataset
-from studies.figures import figures
-from studies.matrix import NOISE_COPIES, PROFILES, fixed_onsets, plan, random_pairs, run_matrix
-from studies.scoring import score, summary, table
+from studies.defaults import NOISE_COPIES, PROFILES
+
+if TYPE_CHECKING:
+    from studies.dataset import Dataset
 
 
 def add_matrix_command(sub: argparse._SubParsersAction) -> None:
@@ -119,6 +120,9 @@ def worker_count(workers: int | None) -> int:
 
 
 def run_matrix_command(args: argparse.Namespace) -> int:
+    from studies.dataset import load_dataset
+    from studies.matrix import fixed_onsets, plan, random_pairs, run_matrix
+
     faults = random_pairs(args.random_pairs, args.seed) if args.random_pairs else args.faults
     p = plan(
         args.profiles,
@@ -171,6 +175,7 @@ def sizes_text(ds: Dataset) -> str:
     import pywt
 
     from diagnosis.features import LEVEL, WAVELET
+    from studies.dataset import ARRAYS
 
     i, j, k = ds.X.shape
     disk = sum(f.stat().st_size for f in (ds.path / ARRAYS).rglob("*") if f.is_file())
@@ -186,6 +191,11 @@ def sizes_text(ds: Dataset) -> str:
 def detection(ds: Dataset, profiles: list[str], duration: float | None, workers: int = 1) -> None:
     """The bus monitor scored against the fault ledger (detection.json), the patterns on
     ``workers`` processes, and Figs. 13-15."""
+    from scenarios.nominal import residual_thresholds
+    from scenarios.scenario import load_scenario
+    from studies.figures import figures
+    from studies.scoring import score, summary, table
+
     thresholds = {}
     for spec in profiles:
         s = load_scenario(spec)

@@ -1,7 +1,9 @@
 """The `rbs` command line, run as a user runs it."""
 
 import csv
+import json
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -48,6 +50,66 @@ def test_help_lists_every_command_with_what_it_does():
     )
     assert set(listed) >= registered
     assert all(len(listed[name].split()) >= 3 for name in registered)  # a line of help each
+
+
+#: What no parser may load: ``rbs --help`` would wait for it (the science, the FMU's, the
+#: bus's, the files', the progress bars' libraries, and the kernel).
+HEAVY = (
+    "numpy",
+    "scipy",
+    "sklearn",
+    "fmpy",
+    "cantools",
+    "can",
+    "pyarrow",
+    "zarr",
+    "matplotlib",
+    "pywt",
+    "joblib",
+    "msgpack",
+    "tqdm",
+    "cosim.bus",
+    "cosim.codec",
+    "cosim.runtime",
+    "cosim.lockstep",
+    "scenarios.plan",
+    "scenarios.nominal",
+)
+EVERY_HELP = """
+import json, sys
+from cosim.cli import build_parser
+
+parser = build_parser([])  # every command's parser, as `rbs --help` builds them
+parser.format_help()
+for action in parser._subparsers._group_actions:
+    for command in action.choices.values():
+        command.format_help()
+print(json.dumps(sorted(sys.modules)))
+"""
+
+
+def test_the_parsers_load_no_heavy_module():
+    out = subprocess.run(
+        [sys.executable, "-c", EVERY_HELP], capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr
+    loaded = set(json.loads(out.stdout))
+    assert {"cosim.cli", "scenarios.cli", "studies.matrix_cli"} <= loaded  # it did build them
+    assert sorted(m for m in loaded if m.split(".")[0] in HEAVY or m in HEAVY) == []
+
+
+def test_the_command_line_has_the_kernels_figures():
+    """The parsers name the bus's defaults and the run's nodes without loading the kernel:
+    they are the kernel's own."""
+    from cosim import bus, options, timedbus
+    from scenarios import plan
+
+    assert (options.DEFAULT_BITRATE, options.DEFAULT_TX_BUFFERS) == (
+        timedbus.DEFAULT_BITRATE,
+        timedbus.DEFAULT_TX_BUFFERS,
+    )
+    assert bus.BusSpec().tx_buffers == options.DEFAULT_TX_BUFFERS
+    assert tuple(plan.BUILDERS) == plan.NODES
 
 
 @pytest.mark.slow
