@@ -128,6 +128,13 @@ def fmu_path(cache: Path | None = None, cc: str | None = None, rebuild: bool = F
     target = folder / f"{identifier}-{cache_key(compiler)}.fmu"
     if rebuild or not target.exists() or not whole(target):
         folder.mkdir(parents=True, exist_ok=True)
+        c_files = sum(p.suffix == ".c" for p in sources())
+        print(
+            f"rbs: building the plant FMU from its {c_files} C sources with {compiler} (one "
+            "compile, a few seconds): cached for next time",
+            file=sys.stderr,
+            flush=True,
+        )
         build(target, compiler)
     return target
 

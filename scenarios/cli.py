@@ -247,13 +247,13 @@ def _report(result, scenario, backend: str, db, monitors) -> str:
 
 
 def _monitors(scenario, db, bus: BusSpec) -> list:
-    """The bus monitor and the residual test, with thresholds learned from nominal runs."""
+    """The bus monitor and the residual test, with thresholds learned from nominal runs (made
+    first where the cache lacks them, said in one line)."""
     from diagnosis.online.monitor import BusMonitor
     from diagnosis.online.residual_node import ResidualMonitor
-    from scenarios.nominal import rate_thresholds, reference, residual_thresholds
+    from scenarios.nominal import monitoring
 
-    rates = rate_thresholds(scenario, bus.bitrate)
-    ref, th = reference(scenario), residual_thresholds(scenario, copies=False)
+    rates, ref, th = monitoring(scenario, bus.bitrate)
     return [BusMonitor(db, rates, bitrate=bus.bitrate), ResidualMonitor(db, ref, th)]
 
 

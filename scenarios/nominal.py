@@ -7,13 +7,19 @@ Every cache entry is keyed by what made it: the code that runs the testbed (the 
 sources of the kernel, the ECUs, the plant, the faults, the scenarios and the online
 monitor), the plant FMU's SHA-256, the DBC's text, the drive cycle's samples, the
 scenario's fields that shape the run and the learning settings. Edit any of them and the
-entry is made anew; `rbs cache info` and `rbs cache clear` show and empty the cache.
+entry is made anew; `rbs cache info` and `rbs cache clear` show and empty the cache. An
+entry the cache lacks is made under a notice on stderr first, in one line, and a progress
+bar on a terminal (`scenarios.making`); `monitoring` makes all that a scenario's monitors
+need under one.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import time
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +27,7 @@ import numpy as np
 from cosim.bus import BusSpec
 from cosim.codec import load_file
 from cosim.files import atomic_write
-from cosim.measurement import noise_copy
+from cosim.measurement import SAMPLE_PERIOD, noise_copy
 from cosim.paths import cache_dir
 from cosim.runfolder import sha256
 from cosim.timedbus import DEFAULT_BITRATE
@@ -41,7 +47,7 @@ from diagnosis.residuals import (
     learn_both,
 )
 from plant.build import fmu_path
-from scenarios.run import run
+from scenarios.making import Job, Making
 from scenarios.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -118,8 +124,99 @@ def rates_path(scenario: Scenario, bitrate: int | None = DEFAULT_BITRATE) -> Pat
     return _path("monitor", "rates", key(nominal, "rates", bitrate), ".json")
 
 
+def reference_path(scenario: Scenario) -> Path:
+    """The cache entry of :func:`reference`."""
+    return _path("residuals", "reference", key(scenario, "reference"), ".npy")
+
+
+def _kind(scenario: Scenario, copies: bool) -> str:
+    """What the residual thresholds are learned from (see :func:`residual_thresholds`)."""
+    return "copies" if copies else ("loop" if scenario.noise else "clean")
+
+
+def _margins(kind: str) -> tuple[float, float]:
+    return LOOP_MARGINS if kind == "loop" else (MARGIN, CUSUM_MARGIN)
+
+
+def thresholds_path(scenario: Scenario, copies: bool = True) -> Path:
+    """The cache entry of :func:`residual_thresholds`."""
+    kind = _kind(scenario, copies)
+    spec = (WINDOW, FLOOR, *_margins(kind), DELTA, CUSUM_FLOORS, kind, LEARN_SEED)
+    if kind != "loop":
+        spec += (COUPLING_WINDOWS, COUPLING_FLOOR, COUPLING_MARGIN)
+    spec += {"copies": (LEARN_COPIES,), "loop": (LEARN_RUNS,), "clean": ()}[kind]
+    return _path("residuals", "thresholds", key(scenario, "thresholds", *spec), ".json")
+
+
+def _rates_job() -> Job:
+    return Job("message rates", f"1 nominal run of {LEARN_SECONDS:g} s", 1, LEARN_SECONDS)
+
+
+def _reference_job(scenario: Scenario) -> Job:
+    d = scenario.duration
+    return Job("nominal reference", f"1 run of {d:g} s without noise", 1, d)
+
+
+def _thresholds_job(scenario: Scenario, kind: str) -> Job:
+    d = scenario.duration
+    if kind == "copies":
+        detail = f"{LEARN_COPIES} noise copies of the reference"
+        return Job("residual thresholds", detail, 0, d, LEARN_COPIES)
+    if kind == "loop":
+        detail = f"{LEARN_RUNS} nominal runs of {d:g} s"
+        return Job("residual thresholds", detail, LEARN_RUNS, d, LEARN_RUNS)
+    return Job("residual thresholds", "the reference itself", 0, d, 1)
+
+
+def _cached_reference(scenario: Scenario) -> np.ndarray | None:
+    """The cached reference, or None where there is none or it is broken (made anew)."""
+    try:
+        return np.load(reference_path(scenario))
+    except (OSError, ValueError, EOFError):
+        return None
+
+
+def lacking(
+    scenario: Scenario,
+    bitrates: Iterable[int | None] = (),
+    reference: bool = False,
+    copies: bool | None = None,
+) -> list[Job]:
+    """What the cache lacks of a scenario's entries, as the jobs that make them: the rate
+    thresholds of each of ``bitrates``, the reference (with ``reference``, or where the
+    thresholds need it), the residual thresholds (of noise copies with ``copies``, of runs
+    with False; None: not asked for)."""
+
+    def cached(path: Path) -> bool:
+        return isinstance(_read_json(path), dict)
+
+    jobs = [_rates_job() for b in bitrates if not cached(rates_path(scenario, b))]
+    thresholds = copies is not None and not cached(thresholds_path(scenario, copies))
+    if (reference or thresholds) and _cached_reference(scenario) is None:
+        jobs.append(_reference_job(scenario))
+    return [*jobs, _thresholds_job(scenario, _kind(scenario, copies))] if thresholds else jobs
+
+
+def _making(making: Making | None, scenario: Scenario, jobs: list[Job]):
+    """The caller's making, or one of its own for ``jobs`` (said first)."""
+    return contextlib.nullcontext(making) if making is not None else Making(scenario.name, jobs)
+
+
+def monitoring(scenario: Scenario, bitrate: int | None = DEFAULT_BITRATE, residuals: bool = True):
+    """What a scenario's monitors compare with (``rbs run --monitor``, ``rbs monitor
+    TRACE``): the rate thresholds and, with ``residuals``, the nominal reference and the
+    residual thresholds of nominal runs of the scenario as it is (else None, None); what the
+    cache lacks of them is made under one notice."""
+    jobs = lacking(scenario, [bitrate], residuals, False if residuals else None)
+    with Making(scenario.name, jobs) as making:
+        rates = rate_thresholds(scenario, bitrate, making)
+        if not residuals:
+            return rates, None, None
+        return rates, reference(scenario, making), residual_thresholds(scenario, False, making)
+
+
 def rate_thresholds(
-    scenario: Scenario, bitrate: int | None = DEFAULT_BITRATE
+    scenario: Scenario, bitrate: int | None = DEFAULT_BITRATE, making: Making | None = None
 ) -> dict[str, tuple[int, int]]:
     """Th_low and Th_high of the message-rate test for a scenario's bus (its DBC, tick and
     bit rate, None for the ideal bus), learned from a nominal run of that scenario without
@@ -130,34 +227,31 @@ def rate_thresholds(
     if isinstance(found, dict):
         return {k: tuple(v) for k, v in found.items()}
     learner = BusMonitor(load_file(scenario.dbc))
-    run(
-        nominal,
-        bus=BusSpec(bitrate=bitrate),
-        observers=[learner],
-    )
+    with _making(making, scenario, [_rates_job()]) as m:
+        m.run(nominal, bus=BusSpec(bitrate=bitrate), observers=[learner])
     learned = learner.learned()
     with atomic_write(path) as f:
         json.dump(learned, f, indent=1)
     return learned
 
 
-def reference(scenario: Scenario) -> np.ndarray:
+def reference(scenario: Scenario, making: Making | None = None) -> np.ndarray:
     """S1..S25 of the scenario run without faults and without sensor noise (samples x
     signals)."""
-    path = _path("residuals", "reference", key(scenario, "reference"), ".npy")
-    try:
-        return np.load(path)
-    except (OSError, ValueError, EOFError):
-        pass
+    found = _cached_reference(scenario)
+    if found is not None:
+        return found
     # nominal frames fit their ticks on the timed bus: the ideal bus gives the same signals
-    result = run(scenario.replace(faults=[], noise=False), bus=BusSpec(bitrate=None))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_write(path, "wb") as f:
+    with _making(making, scenario, [_reference_job(scenario)]) as m:
+        result = m.run(scenario.replace(faults=[], noise=False), bus=BusSpec(bitrate=None))
+    with atomic_write(reference_path(scenario), "wb") as f:
         np.save(f, result.signals)
     return result.signals
 
 
-def residual_thresholds(scenario: Scenario, copies: bool = True) -> Thresholds:
+def residual_thresholds(
+    scenario: Scenario, copies: bool = True, making: Making | None = None
+) -> Thresholds:
     """The thresholds of a scenario's residual tests (T_i of eq. 26, H_i of the CUSUM, C_i of
     the coupling test), learned from nominal patterns of the kind the tests will see: with
     ``copies``, noise copies of the reference (the data set's patterns, ``LEARN_COPIES`` of
@@ -165,29 +259,40 @@ def residual_thresholds(scenario: Scenario, copies: bool = True) -> Thresholds:
     has any (``LEARN_RUNS`` seeds), or the reference itself if not. With the noise in the
     loop there is no coupling test: the car's wandering from the reference moves with the
     acceleration too, and its margin there has not been measured."""
-    kind = "copies" if copies else ("loop" if scenario.noise else "clean")
-    margins = LOOP_MARGINS if kind == "loop" else (MARGIN, CUSUM_MARGIN)
-    spec = (WINDOW, FLOOR, *margins, DELTA, CUSUM_FLOORS, kind, LEARN_SEED)
-    if kind != "loop":
-        spec += (COUPLING_WINDOWS, COUPLING_FLOOR, COUPLING_MARGIN)
-    spec += {"copies": (LEARN_COPIES,), "loop": (LEARN_RUNS,), "clean": ()}[kind]
-    path = _path("residuals", "thresholds", key(scenario, "thresholds", *spec), ".json")
+    kind = _kind(scenario, copies)
+    path = thresholds_path(scenario, copies)
     found = _read_json(path)
     if isinstance(found, dict):
         return Thresholds.from_json(found)
-    ref = reference(scenario)
-    if kind == "copies":
-        rng = np.random.default_rng(LEARN_SEED)
-        nominal = [noise_copy(ref, rng) for _ in range(LEARN_COPIES)]
-    elif kind == "loop":
-        nominal = [
-            run(scenario.replace(faults=[], seed=LEARN_SEED + i)).signals for i in range(LEARN_RUNS)
-        ]
-    else:
-        nominal = [ref]
-    names = [name for _, name, _ in load_file(scenario.dbc).monitored_signals()]
-    accel = None if kind == "loop" else acceleration(ref, names)
-    found = learn_both(ref, nominal, *margins, accel=accel)
+    with _making(making, scenario, lacking(scenario, copies=copies)) as m:
+        ref = reference(scenario, m)
+        if kind == "copies":
+            rng = np.random.default_rng(LEARN_SEED)
+            nominal = (noise_copy(ref, rng) for _ in range(LEARN_COPIES))
+        elif kind == "loop":
+            seeds = range(LEARN_SEED, LEARN_SEED + LEARN_RUNS)
+            nominal = (m.run(scenario.replace(faults=[], seed=s)).signals for s in seeds)
+        else:
+            nominal = iter([ref])
+        names = [name for _, name, _ in load_file(scenario.dbc).monitored_signals()]
+        accel = None if kind == "loop" else acceleration(ref, names)
+        found = learn_each(ref, nominal, _margins(kind), accel, m)
     with atomic_write(path) as f:
         json.dump(found.to_json(), f)
     return found
+
+
+def learn_each(
+    ref: np.ndarray, nominal: Iterable[np.ndarray], margins, accel, making: Making
+) -> Thresholds:
+    """`learn_both` of the nominal patterns, one at a time as they come (each run or copy,
+    its progress shown): each threshold is a margin times the largest statistic of any
+    pattern plus one, so the largest of the patterns' own thresholds, the same numbers."""
+    parts = []
+    for x in nominal:
+        began = time.perf_counter()
+        parts.append(learn_both(ref, [x], *margins, accel=accel))
+        making.learned((len(x) - 1) * SAMPLE_PERIOD, time.perf_counter() - began)
+    coupling = None if accel is None else np.max([p.coupling for p in parts], axis=0)
+    sums, cusum = (np.max([getattr(p, a) for p in parts], axis=0) for a in ("sums", "cusum"))
+    return Thresholds(sums, cusum, coupling)

@@ -13,35 +13,37 @@ import argparse
 import itertools
 import json
 import logging
+import math
 import sys
 from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 from cosim.codec import load_file
 from cosim.errors import ConfigError
-from cosim.feed import Feed, replay
+from cosim.feed import Feed, replay, tick_of
 from cosim.framebits import IFS_BITS, frame_bits
 from cosim.runfolder import RunFolder
 from cosim.traces import read
 from diagnosis.online.monitor import BusMonitor
 from diagnosis.online.residual_node import ResidualMonitor
-from scenarios.nominal import rate_thresholds, reference, residual_thresholds
+from scenarios.nominal import monitoring
 from scenarios.plan import scenario_of
 from scenarios.scenario import load_scenario
 
 HEAD = 200  # frames looked at before the work: the time origin, whether the bus is ours
 
 
-class _Seen:
-    """The IDs of a trace's frames, as they stream past."""
+@dataclass
+class Survey:
+    """What a first pass over a trace finds: the shift that restores its time origin, the
+    frames of every ID, and the first and last tick it has frames in."""
 
-    def __init__(self, frames):
-        self.frames, self.ids = frames, Counter()
-
-    def __iter__(self):
-        for frame in self.frames:
-            self.ids[(frame.arbitration_id, frame.is_extended_id)] += 1
-            yield frame
+    shift: float
+    ids: Counter
+    first: int
+    last: int
 
 
 def monitor_trace(args: argparse.Namespace) -> int:
@@ -49,42 +51,67 @@ def monitor_trace(args: argparse.Namespace) -> int:
     db = load_file(args.dbc or scenario.dbc)
     trace: Path = args.trace
     out = args.out or _default_out(trace)
-    frames = _Seen(read(trace))
-    first = next(iter(frames), None)  # a file that is not a trace fails here, in one line
-    if first is None:
-        raise ConfigError(f"{trace}: the trace holds no frame")
     known = {(c.frame_id, c.is_extended) for c in db.codecs}
-    head = [first, *itertools.islice(frames, HEAD)]
+    head, rest = _head(trace, db, known)
+    folder = RunFolder(out)
+    survey = _survey(head, rest, scenario.dt, args.bitrate)
+    ours = sum(n for key, n in survey.ids.items() if key in known)
+    if not ours:
+        raise ConfigError(
+            f"{trace}: none of its {survey.ids.total()} frames is a message of {db.name}: "
+            "not a trace of this bus (--dbc?)"
+        )
+    residual_messages = {db.signal_message[n] for _, n, _ in db.monitored_signals()}
+    carried = residual_messages <= _names(db, survey.ids)
+    within = survey.first * scenario.dt < scenario.duration
+    # the stretch of the scenario the trace covers: its thresholds learned on that alone
+    scenario = scenario.replace(duration=_stretch(scenario, survey.last))
+    rates, ref, th = monitoring(scenario, residuals=carried and within)
+    monitor = BusMonitor(db, rates)
+    residuals = ResidualMonitor(db, ref, th) if carried and within else None
+    feed = Feed([monitor, *([residuals] if residuals else [])], db, scenario.dt, folder)
+    logging.getLogger("rbs.node").setLevel(logging.ERROR)  # foreign frames: counted, said once
+    fed = replay(_shifted(read(trace), survey.shift), feed, scenario.dt)
+    summary = feed.finish()
+    for alarm in sorted(monitor.alarms + (residuals.alarms if residuals else [])):
+        print(alarm.line())
+    record = {"trace": str(trace), "scenario": scenario.describe(), "fed": fed}
+    folder.finish({**record, "summary": summary}, complete=True)
+    why = None if residuals else ("lacks" if not carried else "late")
+    print(_summary(trace, fed, survey.ids, known, monitor, residuals, why, out), file=sys.stderr)
+    return 0
+
+
+def _head(trace: Path, db, known: set) -> tuple[list, Iterator]:
+    """The first frames of a trace, and the rest: a file that is not a trace, or not of this
+    bus, fails here in one line."""
+    frames = iter(read(trace))
+    head = list(itertools.islice(frames, HEAD + 1))
+    if not head:
+        raise ConfigError(f"{trace}: the trace holds no frame")
     if not any((f.arbitration_id, f.is_extended_id) in known for f in head):
         raise ConfigError(
             f"{trace}: none of its first {len(head)} frames is a message of {db.name}: not a "
             "trace of this bus (--dbc?)"
         )
-    folder = RunFolder(out)
-    frames_in = _origin(head, frames, scenario.dt, args.bitrate)
-    monitor = BusMonitor(db, rate_thresholds(scenario))
-    residuals = ResidualMonitor(db, reference(scenario), residual_thresholds(scenario, False))
-    feed = Feed([monitor, residuals], db, scenario.dt, folder)
-    logging.getLogger("rbs.node").setLevel(logging.ERROR)  # foreign frames: counted, said once
-    fed = replay(frames_in, feed, scenario.dt)
-    ours = sum(n for key, n in frames.ids.items() if key in known)
-    if not ours:
-        raise ConfigError(
-            f"{trace}: none of its {fed['frames']} frames is a message of {db.name}: "
-            "not a trace of this bus (--dbc?)"
-        )
-    summary = feed.finish()
-    carried = {db.signal_message[n] for n in residuals.names} <= _names(db, frames.ids)
-    if not carried:
-        folder.forget("residual_alarms.json")
-    for alarm in sorted(monitor.alarms + (residuals.alarms if carried else [])):
-        print(alarm.line())
-    record = {"trace": str(trace), "scenario": scenario.describe(), "fed": fed}
-    folder.finish({**record, "summary": summary}, complete=True)
-    print(
-        _summary(trace, fed, frames.ids, known, monitor, residuals, carried, out), file=sys.stderr
-    )
-    return 0
+    return head, frames
+
+
+def _survey(head: list, rest: Iterator, dt: float, bitrate: int) -> Survey:
+    """A first pass over a trace, before the work: its IDs and the ticks it spans."""
+    shift = _shift(head, dt, bitrate)
+    ids: Counter = Counter()
+    low = high = tick_of(head[0].timestamp + shift, dt)
+    for frame in itertools.chain(head, rest):
+        ids[(frame.arbitration_id, frame.is_extended_id)] += 1
+        high = max(high, tick_of(frame.timestamp + shift, dt))
+    return Survey(shift, ids, low, high)
+
+
+def _stretch(scenario, last: int) -> float:
+    """The length of the scenario a trace up to tick ``last`` needs: its reference and its
+    thresholds up to there, rounded up to a whole second, at most the scenario's own."""
+    return min(scenario.duration, max(1.0, float(math.ceil(round(last * scenario.dt, 6)))))
 
 
 def _scenario(args: argparse.Namespace):
@@ -109,8 +136,9 @@ def _default_out(trace: Path) -> Path:
     return trace.with_name(f"{trace.stem}-monitor")
 
 
-def _origin(head: list, rest, dt: float, bitrate: int):
-    """The frames, with the origin of their time restored where a converter moved it.
+def _shift(head: list, dt: float, bitrate: int) -> float:
+    """The time to add to every stamp to restore the trace's origin where a converter moved
+    it.
 
     A trace of the timed bus stamps each frame with its EOF, so its first frame is not at 0
     (it started at 0); python-can's ASC writer counts time from the first frame, so a timed
@@ -119,13 +147,16 @@ def _origin(head: list, rest, dt: float, bitrate: int):
     """
     first = head[0]
     on_ticks = all(abs(f.timestamp / dt - round(f.timestamp / dt)) < 1e-6 for f in head)
-    shift = 0.0
-    if not on_ticks and first.timestamp == 0.0:
-        bits = frame_bits(
-            first.arbitration_id, first.is_extended_id, first.data, first.is_remote_frame, first.dlc
-        )
-        shift = (bits - IFS_BITS) / bitrate
-    for frame in itertools.chain(head, rest):
+    if on_ticks or first.timestamp != 0.0:
+        return 0.0
+    bits = frame_bits(
+        first.arbitration_id, first.is_extended_id, first.data, first.is_remote_frame, first.dlc
+    )
+    return (bits - IFS_BITS) / bitrate
+
+
+def _shifted(frames, shift: float):
+    for frame in frames:
         if shift:
             frame.timestamp += shift
         yield frame
@@ -135,14 +166,16 @@ def _names(db, ids: Counter) -> set[str]:
     return {c.name for c in db.codecs if (c.frame_id, c.is_extended) in ids}
 
 
-def _summary(trace, fed, ids, known, monitor, residuals, carried, out) -> str:
+def _summary(trace, fed, ids, known, monitor, residuals, why, out) -> str:
     foreign = {key: n for key, n in ids.items() if key not in known}
     lines = [
         f"{trace}: {fed['frames']} frames in {fed['ticks']} ticks; {len(monitor.alarms)} bus "
-        f"monitor alarm(s)" + (f", {len(residuals.alarms)} residual alarm(s)" if carried else ""),
+        f"monitor alarm(s)" + (f", {len(residuals.alarms)} residual alarm(s)" if residuals else ""),
     ]
-    if not carried:
+    if why == "lacks":
         lines.append("  the trace lacks some monitored signals' messages: no residual test")
+    elif why == "late":
+        lines.append("  the trace starts after the scenario's end: no residual test")
     if foreign:
         shown = ", ".join(f"0x{i:X} x{n}" for (i, _), n in sorted(foreign.items())[:6])
         lines.append(f"  {sum(foreign.values())} frame(s) of IDs outside the DBC: {shown}")

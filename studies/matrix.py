@@ -34,7 +34,8 @@ from cosim.measurement import noise_copy
 from diagnosis.online.monitor import BusMonitor, counter_alarms
 from faults.catalog import CATALOG, make, split
 from faults.script import parse_values
-from scenarios.nominal import rate_thresholds, reference
+from scenarios.making import Making
+from scenarios.nominal import lacking, rate_thresholds, reference
 from scenarios.plan import build
 from scenarios.run import run
 from scenarios.scenario import check_duration, load_scenario
@@ -248,6 +249,8 @@ def run_matrix(
             "use another --out or remove it"
         )
     started = time.monotonic()
+    if scheduler is None:  # a cluster's workers keep caches of their own
+        _announce(p)
     with Executor(workers, scheduler) as submit:
         if record is None or not (out / dataset.ARRAYS).exists():
             _create(out, p, submit)
@@ -270,6 +273,15 @@ def run_matrix(
     record = _write_record(out, p, complete=not failed, failed=failed)
     record["wall_time"] = time.monotonic() - started
     return record
+
+
+def _announce(p: MatrixPlan) -> None:
+    """What the workers make first where the cache lacks it, said here, a line a profile:
+    its nominal reference and the message rates of its cases' monitor (workers say nothing)."""
+    for profile in dict.fromkeys(c.profile for c in p.cases):
+        s = load_scenario(profile)
+        s = s.replace(duration=p.cases[0].duration or s.duration)
+        Making(s.name, lacking(s, [None], reference=True)).tell()
 
 
 def _create(out: Path, p: MatrixPlan, submit: Executor) -> None:

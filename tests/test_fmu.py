@@ -138,11 +138,14 @@ def test_a_second_importer_runs_it(fmu):
     assert soc == pytest.approx(expected["battery_soc"][-1], rel=1e-9)
 
 
-def test_build_is_cached_and_rebuilt_when_sources_change(tmp_path, monkeypatch):
+def test_build_is_cached_and_rebuilt_when_sources_change(tmp_path, monkeypatch, capsys):
     first = build.fmu_path(cache=tmp_path)
+    said = capsys.readouterr().err.splitlines()  # a build says so first, in one line
+    assert len(said) == 1 and said[0].startswith("rbs: building the plant FMU from its ")
     stamp = first.stat().st_mtime_ns
     assert build.fmu_path(cache=tmp_path) == first
     assert first.stat().st_mtime_ns == stamp  # not rebuilt
+    assert capsys.readouterr().err == ""  # nor said
 
     model = tmp_path / "model"
     shutil.copytree(build.MODEL_DIR, model)
