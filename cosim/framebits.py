@@ -18,6 +18,7 @@ same arithmetic a byte at a time (`keyed_bits`).
 from __future__ import annotations
 
 import array
+import functools
 import struct
 
 import numpy as np
@@ -98,18 +99,26 @@ def _packed(table) -> bytes:
 
 
 _CRC8 = [crc15(b, 8) for b in range(256)]
-#: shifting 16 bits d into a register r gives _CRC16[(r << 1) ^ d]: (r x^16 + d x^15) mod G
-_CRC16 = array.array(
-    "H",
-    (
-        ((_CRC8[v >> 8] << 8) & 0x7FFF) ^ _CRC8[((_CRC8[v >> 8] >> 7) ^ v) & 0xFF]
-        for v in range(1 << 16)
-    ),
-)
 _BYTE, _SEVEN = _stuffing(8), _stuffing(7)
-_STUFF8, _STUFF16, _STUFF15, _STUFF7 = (
-    _packed(t) for t in (_BYTE, _then(_BYTE, _BYTE), _then(_BYTE, _SEVEN), _SEVEN)
-)
+_STUFF8, _STUFF7 = _packed(_BYTE), _packed(_SEVEN)
+
+
+@functools.cache
+def _wide() -> tuple[array.array, bytes, bytes]:
+    """The Python loop's 16-bit tables: its CRC table, and its stuffing tables of two bytes
+    and of a byte then the CRC's seven bits. A third of a second to make, so made where
+    that loop runs, not at import."""
+    #: shifting 16 bits d into a register r gives crc16[(r << 1) ^ d]: (r x^16 + d x^15) mod G
+    crc16 = array.array(
+        "H",
+        (
+            ((_CRC8[v >> 8] << 8) & 0x7FFF) ^ _CRC8[((_CRC8[v >> 8] >> 7) ^ v) & 0xFF]
+            for v in range(1 << 16)
+        ),
+    )
+    return crc16, _packed(_then(_BYTE, _BYTE)), _packed(_then(_BYTE, _SEVEN))
+
+
 _WORDS = [struct.Struct(f">{n}H").unpack_from for n in range(5)]  # big-endian 16-bit chunks
 _headers: dict[int, tuple[int, int, int]] = {}
 
@@ -187,7 +196,7 @@ def keyed_bits(key: int, data: bytes | bytearray, dlc: int) -> int:
     crc, state, bits = entry
     n = len(data)
     bits += 8 * n
-    table16, crc16 = _STUFF16, _CRC16
+    crc16, table16, stuff15 = _wide()
     for chunk in _WORDS[n >> 1](data):
         crc = crc16[(crc << 1) ^ chunk]
         t = table16[(state << 16) | chunk]
@@ -199,7 +208,7 @@ def keyed_bits(key: int, data: bytes | bytearray, dlc: int) -> int:
         t = _STUFF8[(state << 8) | byte]
         bits += t >> 3
         state = t & 7
-    return bits + (_STUFF15[(state << 15) | crc] >> 3)
+    return bits + (stuff15[(state << 15) | crc] >> 3)
 
 
 def unstuffed_bits(is_extended: bool, n_bytes: int) -> int:

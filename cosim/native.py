@@ -3,11 +3,11 @@
 `compiler` finds the C compiler (``$CC``, else cc, gcc or clang) and `identity` names it, for
 every build of the project (the plant FMU's too, ``plant/build.py``). `extension` builds a
 CPython extension module from C sources of the project and imports it: keyed in the cache by
-the sources, the flags, the compiler and the Python it is for, so an edited source or another
-interpreter gives a fresh build and an unchanged tree reuses it; where no compiler is found
-(a container's final stage), one built of the same sources by any compiler will do. Builds go
-to a temporary folder and land by an atomic rename, so parallel workers may build at once and
-a killed build leaves nothing half-written.
+the sources, the flags and the Python it is for (its file also names the compiler that
+built it), so an edited source or another interpreter gives a fresh build and an unchanged
+tree reuses it, whichever compiler built it: a start runs no compiler, and a container's
+final stage needs none. Builds go to a temporary folder and land by an atomic rename, so
+parallel workers may build at once and a killed build leaves nothing half-written.
 
 Every helper is an option, never a need: where no compiler or no Python headers are found,
 or ``RBS_PURE_PYTHON`` is set, `extension` returns None and the caller runs its pure-Python
@@ -128,23 +128,18 @@ def _key(files: list[Path]) -> str:
 
 
 def _built(name: str, sources: list[Path], what: str, depends: list[Path]) -> Path:
-    """The built module's file in the cache, building it first if there is none. With no
-    compiler here (a container's final stage), one built of the same sources for the same
-    Python by any compiler will do."""
+    """The built module's file in the cache, building it first if there is none. One built
+    of the same sources for the same Python by any compiler will do (so a start looks for
+    no compiler, and a container's final stage needs none)."""
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
     short = name.rpartition(".")[2]
     folder = cache_dir() / "native"
     key = _key([*sources, *depends])
-    try:
-        cc = compiler()
-    except BuildError:
-        built = sorted(folder.glob(f"{short}-{key}-*{suffix}"))
-        if not built:
-            raise
+    built = sorted(folder.glob(f"{short}-{key}-*{suffix}"))
+    if built:
         return built[0]
+    cc = compiler()
     target = folder / f"{short}-{key}-{compiler_key(cc)}{suffix}"
-    if target.exists():
-        return target
     include = _headers()
     print(f"rbs: building {what} from its C sources (once, a few seconds)", file=sys.stderr)
     folder.mkdir(parents=True, exist_ok=True)
