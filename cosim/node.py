@@ -121,6 +121,15 @@ class Hook:
         """A frame the node is about to send: return it, a changed copy, or None to drop it."""
         return frame
 
+    def sees_rx(self) -> bool:
+        """Whether `on_rx` may change or drop a frame; where no hook of a node's does, its
+        frames in take the runtime's fast path. By default: whether `on_rx` is overridden."""
+        return type(self).on_rx is not Hook.on_rx
+
+    def sees_tx(self) -> bool:
+        """Whether `on_tx` may change or drop a frame (as `sees_rx`)."""
+        return type(self).on_tx is not Hook.on_tx
+
 
 @runtime_checkable
 class Tunable(Protocol):

@@ -38,6 +38,9 @@ class NodeRuntime:
         self.bus = bus
         self.dt = dt
         self.hooks: list[Hook] = list(hooks)
+        #: the hooks that may change or drop a frame in, and out (the others see neither)
+        self._rx_hooks = [h for h in self.hooks if h.sees_rx()]
+        self._tx_hooks = [h for h in self.hooks if h.sees_tx()]
         self.inputs = Inputs(dt)
         self.counts: Counter[str] = Counter()
         self.log = logging.getLogger(f"rbs.node.{node.name}")
@@ -86,7 +89,7 @@ class NodeRuntime:
         """Frames sent go to ``log`` (a list of the kernel's: ``(frame, tag)`` pairs, or
         frames with no tag) rather than through the bus's send; None: the bus again."""
         self._log, self._tag = log, tag
-        if self._sender is not None:
+        if self._sender is not None and not self._tx_hooks:
             self._sender.sink(log, tag)
 
     def start(self, ctx: NodeContext) -> None:
@@ -94,7 +97,7 @@ class NodeRuntime:
         for hook in self.hooks:
             hook.on_start(self)
         if KERNEL is not None and NATIVE:
-            general = bool(self.hooks) or self._wants_frames
+            general = bool(self._rx_hooks) or self._wants_frames
             inputs = self.inputs
             self.port = KERNEL.Port(
                 self._subscribed,
@@ -106,17 +109,20 @@ class NodeRuntime:
                 self._malformed,
                 general,
             )
-            if not self.hooks:
-                self._sender = KERNEL.Sender(
-                    self.node.step,
-                    inputs,
-                    self.dt,
-                    self._native_plan,
-                    self._alive,
-                    self._sink,
-                    self._outbox,
-                    self._flush,
-                )
+            # the hooks, where there are any, run from the compiled sender: their on_tick
+            # before the step, their on_tx on each frame made (`_hooked`) as `transmit` does
+            self._sender = KERNEL.Sender(
+                self.node.step,
+                inputs,
+                self.dt,
+                self._native_plan,
+                self._alive,
+                self._hooked if self._tx_hooks else self._sink,
+                self._outbox,
+                self._flush,
+                self._on_tick if self.hooks else None,
+            )
+            if not self._tx_hooks:
                 self._sender.sink(self._log, self._tag)
 
     def transmitter(self):
@@ -131,15 +137,18 @@ class NodeRuntime:
 
     @property
     def sent(self) -> int:
-        """Frames sent: by `transmit`, and by the compiled sender."""
-        return self.tx_count + (self._sender.sent if self._sender is not None else 0)
+        """Frames sent: by `transmit`, and by the compiled sender (which counts the frames
+        it made, the ones a hook dropped among them)."""
+        if self._sender is None:
+            return self.tx_count
+        return self.tx_count + self._sender.sent - self.counts["tx_dropped"]
 
     # -- receive phase --------------------------------------------------------------------
 
     def deliver(self, tick: int, frames: Sequence[can.Message]) -> None:
         """Takes in the frames of the previous tick (already in canonical order)."""
         self.rx_count += len(frames)
-        if self.hooks or self._wants_frames:
+        if self._rx_hooks or self._wants_frames:
             self._general(tick, frames)
         elif self.port is not None:
             self.inputs.tick = tick
@@ -182,7 +191,7 @@ class NodeRuntime:
         standard, rx, hooks, decode = (
             self.db.by_standard_id,
             self._rx,
-            self.hooks,
+            self._rx_hooks,
             self.node.decode_frames,
         )
         values, last_tick, last_frame = inputs.values, inputs.last_tick, inputs.frames
@@ -218,7 +227,7 @@ class NodeRuntime:
                 on_frame(tick, frame, decoded if decode else None)
 
     def _through_rx(self, frame: can.Message) -> can.Message | None:
-        for hook in self.hooks:
+        for hook in self._rx_hooks:
             frame = hook.on_rx(frame)
             if frame is None:
                 return None
@@ -258,15 +267,21 @@ class NodeRuntime:
         if self._sender is not None:
             return self._sender(tick)
         t = tick * self.dt
-        hooks = self.hooks
-        for hook in hooks:
-            hook.on_tick(tick, t)
+        self._on_tick(tick, t)
         out = self.node.step(t, self.inputs)
         sent = self._send_due(tick, t, out)
         self.tx_count += sent
         if self._outbox:
             sent += self._flush()
         return sent
+
+    def _on_tick(self, tick: int, t: float) -> None:
+        for hook in self.hooks:
+            hook.on_tick(tick, t)
+
+    def _hooked(self, frame: can.Message) -> None:
+        """A frame the compiled sender made, through the hooks' on_tx, then sent."""
+        self._send(frame, run_hooks=True)
 
     def _flush(self) -> int:
         """Sends the extra frames of this tick (`output`), after the node's own."""
@@ -279,7 +294,7 @@ class NodeRuntime:
     def _send_due(self, tick: int, t: float, out) -> int:
         """The messages due this tick (the compiled `Sender` does the same without hooks)."""
         sent = 0
-        alive, send, hooks = self._alive, self._put, self.hooks
+        alive, send, hooks = self._alive, self._put, self._tx_hooks
         for period, name, frame_id, extended, encode, counter in self._plan:
             if tick % period:
                 continue
@@ -299,7 +314,7 @@ class NodeRuntime:
 
     def _send(self, frame: can.Message, run_hooks: bool) -> int:
         if run_hooks:
-            for hook in self.hooks:
+            for hook in self._tx_hooks:
                 frame = hook.on_tx(frame)
                 if frame is None:
                     self.counts["tx_dropped"] += 1

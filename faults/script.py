@@ -256,6 +256,15 @@ class _Adapter(Hook):
             name = self.script.message_name(frame)
             return self.script.on_tx(name, frame) if name else frame
 
+    def sees_rx(self) -> bool:
+        """Whether the script has an `on_message` of its own (else its frames in are not
+        passed through it: the default returns each as it came)."""
+        return type(self.script).on_message is not FaultScript.on_message
+
+    def sees_tx(self) -> bool:
+        """Whether the script has an `on_tx` of its own."""
+        return type(self.script).on_tx is not FaultScript.on_tx
+
 
 def describe(exc: BaseException) -> str:
     """An exception as one line: its type and message."""

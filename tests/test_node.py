@@ -124,7 +124,7 @@ class BackToBack:
         assert not listener.inputs.received("BattParam_ECU")
         assert talker.counts["tx_dropped"] == 2
         assert listener.inputs.get("Motor1_Torque_Demand") == pytest.approx(2 * 10.09, abs=0.04)
-        assert talker.tx_count == 11 + 6 + 1  # the extra frame went out too
+        assert talker.sent == 11 + 6 + 1  # the extra frame went out too
 
 
 class TestRbsLocal(BackToBack):

@@ -455,7 +455,7 @@ int ports_init(void) {
     return tick_name == NULL ? -1 : 0;
 }
 
-/* -- a runtime's transmit phase, for a runtime without hooks ---------------------------- */
+/* -- a runtime's transmit phase (its hooks in Python: before, and the sink) ------------ */
 
 typedef struct {
     PyObject_HEAD
@@ -467,6 +467,7 @@ typedef struct {
     PyObject *sink, *log, *tag;
     PyObject *outbox; /* the runtime's list of extra frames: flush() sends them */
     PyObject *flush;
+    PyObject *before; /* the hooks' on_tick(tick, t) before the step, or None */
     Py_ssize_t sent;
 } SenderObject;
 
@@ -480,6 +481,7 @@ static int Sender_traverse(SenderObject *self, visitproc visit, void *arg) {
     Py_VISIT(self->tag);
     Py_VISIT(self->outbox);
     Py_VISIT(self->flush);
+    Py_VISIT(self->before);
     return 0;
 }
 
@@ -493,6 +495,7 @@ static int Sender_clear(SenderObject *self) {
     Py_CLEAR(self->tag);
     Py_CLEAR(self->outbox);
     Py_CLEAR(self->flush);
+    Py_CLEAR(self->before);
     return 0;
 }
 
@@ -505,12 +508,12 @@ static void Sender_dealloc(SenderObject *self) {
 static PyObject *Sender_vectorcall(PyObject *self, PyObject *const *args, size_t nargsf,
                                    PyObject *kwnames);
 
-/* Sender(step, inputs, dt, plan, alive, sink, outbox, flush) */
+/* Sender(step, inputs, dt, plan, alive, sink, outbox, flush[, before]) */
 static PyObject *Sender_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
-    PyObject *step, *inputs, *plan, *alive, *sink, *outbox, *flush;
+    PyObject *step, *inputs, *plan, *alive, *sink, *outbox, *flush, *before = Py_None;
     double dt;
-    if (!PyArg_ParseTuple(args, "OOdO!O!OO!O", &step, &inputs, &dt, &PyTuple_Type, &plan,
-                          &PyDict_Type, &alive, &sink, &PyList_Type, &outbox, &flush))
+    if (!PyArg_ParseTuple(args, "OOdO!O!OO!O|O", &step, &inputs, &dt, &PyTuple_Type, &plan,
+                          &PyDict_Type, &alive, &sink, &PyList_Type, &outbox, &flush, &before))
         return NULL;
     SenderObject *self = (SenderObject *)type->tp_alloc(type, 0);
     if (self == NULL) return NULL;
@@ -522,14 +525,15 @@ static PyObject *Sender_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
     self->sink = Py_NewRef(sink);
     self->outbox = Py_NewRef(outbox);
     self->flush = Py_NewRef(flush);
+    self->before = Py_NewRef(before);
     self->log = Py_NewRef(Py_None);
     self->tag = Py_NewRef(Py_None);
     self->vectorcall = Sender_vectorcall;
     return (PyObject *)self;
 }
 
-/* sender(tick) -> frames sent: t = tick dt, the node's step(t, inputs), then its due
- * messages as send_due sends them. */
+/* sender(tick) -> frames made: t = tick dt, before(tick, t) if there is one, the node's
+ * step(t, inputs), then its due messages as send_due sends them. */
 static PyObject *Sender_vectorcall(PyObject *callable, PyObject *const *args, size_t nargsf,
                                    PyObject *kwnames) {
     SenderObject *self = (SenderObject *)callable;
@@ -541,6 +545,14 @@ static PyObject *Sender_vectorcall(PyObject *callable, PyObject *const *args, si
     if (tick == -1 && PyErr_Occurred()) return NULL;
     PyObject *t = PyFloat_FromDouble((double)tick * self->dt);
     if (t == NULL) return NULL;
+    if (self->before != Py_None) {
+        PyObject *r = PyObject_CallFunctionObjArgs(self->before, args[0], t, NULL);
+        if (r == NULL) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        Py_DECREF(r);
+    }
     PyObject *out = PyObject_CallFunctionObjArgs(self->step, t, self->inputs, NULL);
     Py_ssize_t sent = 0;
     int failed = out == NULL;
@@ -601,7 +613,7 @@ PyTypeObject SenderType = {
     .tp_call = PyVectorcall_Call,
     .tp_vectorcall_offset = offsetof(SenderObject, vectorcall),
     .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC | Py_TPFLAGS_HAVE_VECTORCALL,
-    .tp_doc = "Sender(step, inputs, dt, plan, alive, sink, outbox, flush): a hook-less "
+    .tp_doc = "Sender(step, inputs, dt, plan, alive, sink, outbox, flush[, before]): a "
               "runtime's transmit phase",
     .tp_methods = Sender_methods,
     .tp_getset = Sender_getset,
