@@ -1,5 +1,7 @@
-"""Real-time factor of the closed loop (simulated seconds per wall second) on each backend,
-with and without trace files, measured in one run; then where the in-process time goes.
+"""What a tick costs against the plant's own step, the timed bus against the ideal one and a
+matrix case against a bare run (`benchmarks/tick.py`, over --seconds); then the real-time
+factor of the closed loop (simulated seconds per wall second) on each backend, with and
+without trace files, measured in one run; then where the in-process time goes.
 
 Usage: python benchmarks/closed_loop.py [--seconds 1400] [--multi-seconds 300] [--repeat 3]
 
@@ -17,6 +19,8 @@ import pstats
 import tempfile
 import time
 from pathlib import Path
+
+import tick
 
 from cosim.bus import BusSpec
 from scenarios.run import run
@@ -75,6 +79,7 @@ def main() -> None:
         help="every run is timed this many times, the best kept",
     )
     args = parser.parse_args()
+    tick.report(args.seconds, args.repeat)
     base = load_scenario("profile1")
     full = base.replace(duration=args.seconds)
     print(f"Profile 1, {args.seconds:g} s simulated, 10 ms ticks, sensor noise on")

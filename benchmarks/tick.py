@@ -6,10 +6,11 @@ lengths and taking the difference):
   doStep only       fmi2DoStep through fmpy and nothing else: the model's own cost
   ideal bus         a whole tick in process: six ECUs, the driver, the plant node, the bus
   timed bus         the same at 500 kbit/s, arbitration and bit timing per frame
-  matrix case       the ideal bus with a fault (F2) and the bus monitor, as a matrix case
-and the three ratios: a tick against doStep, timed against ideal, the case against a bare
-run. ``--pure`` runs without the compiled helpers (``RBS_PURE_PYTHON=1``), the code every
-helper must equal.
+  F2, bare          the ideal bus with a fault (F2, a sensor bias), nothing else
+  F2, matrix case   the same with the bus monitor, as `rbs matrix` runs a case
+and the three ratios: a tick against doStep, timed against ideal, the case against the bare
+run of its scenario. `benchmarks/closed_loop.py` prints them first. ``--pure`` runs without
+the compiled helpers (``RBS_PURE_PYTHON=1``), the code every helper must equal.
 
 Usage: python benchmarks/tick.py [--seconds 300] [--repeat 3] [--pure]
 """
@@ -62,17 +63,8 @@ def do_step(n: int, repeat: int) -> float:
     return 1e6 * best(repeat, go) / n
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--seconds", type=float, default=300.0, help="the longer run's length")
-    parser.add_argument("--repeat", type=int, default=3, help="runs per figure, the best kept")
-    parser.add_argument("--pure", action="store_true", help="without the compiled helpers")
-    args = parser.parse_args()
-    if args.pure:
-        os.environ["RBS_PURE_PYTHON"] = "1"  # before the kernel is imported
-
+def report(seconds: float, repeat: int, pure: bool = False) -> dict[str, float]:
+    """Measures and prints the figures (microseconds per tick) and the ratios."""
     from cosim.bus import BusSpec
     from cosim.codec import load_file
     from diagnosis.online.monitor import BusMonitor
@@ -84,26 +76,46 @@ def main() -> None:
     thresholds = rate_thresholds(base, None)
     db = load_file(base.dbc)
 
-    n = round(0.75 * args.seconds / base.dt)
-    step = do_step(n, args.repeat)
-    ideal = per_tick(base, args.seconds, args.repeat, lambda: {"bus": BusSpec(bitrate=None)})
-    timed = per_tick(base, args.seconds, args.repeat, lambda: {"bus": BusSpec()})
+    def ideal_bus() -> dict:
+        return {"bus": BusSpec(bitrate=None)}
 
     def matrix_case() -> dict:  # a fresh monitor each run, as each case has
         monitor = BusMonitor(db, thresholds, bitrate=None, heard=False)
         return {"bus": BusSpec(bitrate=None), "observers": [monitor]}
 
-    case = per_tick(faulty, args.seconds, args.repeat, matrix_case)
+    us = {
+        "doStep only": do_step(round(0.75 * seconds / base.dt), repeat),
+        "ideal bus": per_tick(base, seconds, repeat, ideal_bus),
+        "timed bus": per_tick(base, seconds, repeat, lambda: {"bus": BusSpec()}),
+        "F2, bare": per_tick(faulty, seconds, repeat, ideal_bus),
+        "F2, matrix case": per_tick(faulty, seconds, repeat, matrix_case),
+    }
     print(
-        f"Profile 1, {args.seconds:g} s, 10 ms ticks, best of {args.repeat}"
-        f"{', pure Python' if args.pure else ''}"
+        f"Profile 1, {seconds:g} s, 10 ms ticks, best of {repeat}{', pure Python' if pure else ''}"
     )
-    for name, us in (("doStep only", step), ("ideal bus", ideal), ("timed bus", timed)):
-        print(f"  {name:<14} {us:8.1f} us per tick")
-    print(f"  {'matrix case':<14} {case:8.1f} us per tick")
-    print(f"  a tick / doStep          {ideal / step:6.2f}")
-    print(f"  timed / ideal            {timed / ideal:6.2f}")
-    print(f"  matrix case / ideal      {case / ideal:6.2f}")
+    for name, value in us.items():
+        print(f"  {name:<16} {value:8.1f} us per tick")
+    ratios = {
+        "a tick / doStep": us["ideal bus"] / us["doStep only"],
+        "timed / ideal": us["timed bus"] / us["ideal bus"],
+        "matrix case / bare": us["F2, matrix case"] / us["F2, bare"],
+    }
+    for name, value in ratios.items():
+        print(f"  {name:<24} {value:6.2f}")
+    return {**us, **ratios}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--seconds", type=float, default=300.0, help="the longer run's length")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per figure, the best kept")
+    parser.add_argument("--pure", action="store_true", help="without the compiled helpers")
+    args = parser.parse_args()
+    if args.pure:
+        os.environ["RBS_PURE_PYTHON"] = "1"  # before the kernel is imported
+    report(args.seconds, args.repeat, args.pure)
 
 
 if __name__ == "__main__":

@@ -35,13 +35,14 @@ class Cycle:
         steps = np.diff(self.time)
         self._uniform = bool(np.allclose(steps, steps[0])) if len(steps) else False
         self._step = float(steps[0]) if self._uniform else 0.0
+        self._t0 = float(self.time[0])  # Python floats below: no numpy scalar per call
         self._list = self.values.tolist()
 
     def speed(self, t: float) -> float:
         """Speed demanded at time t, m/s."""
         if not self._uniform:
             return float(np.interp(t, self.time, self.values))
-        x = (t - self.time[0]) / self._step
+        x = (t - self._t0) / self._step
         if x <= 0.0:
             return self._list[0]
         i = int(x)
