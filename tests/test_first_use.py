@@ -239,7 +239,9 @@ def test_the_notice_comes_once_before_the_making_and_not_when_warm(tmp_path, fmu
 @pytest.mark.slow
 def test_a_short_trace_is_learned_on_its_own_stretch_said_first(tmp_path, fmu, monkeypatch):
     cache = tmp_path / "cache"
-    shutil.copytree(fmu.parent, cache / "fmu")  # the FMU only: nothing learned yet
+    shutil.copytree(fmu.parent, cache / "fmu")  # the FMU and the helpers: nothing learned yet
+    if (fmu.parent.parent / "native").is_dir():
+        shutil.copytree(fmu.parent.parent / "native", cache / "native")
     monkeypatch.setenv("RBS_CACHE_DIR", str(cache))
 
     def rbs(*args):
