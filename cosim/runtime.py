@@ -97,7 +97,10 @@ class NodeRuntime:
         for hook in self.hooks:
             hook.on_start(self)
         if KERNEL is not None and NATIVE:
-            general = bool(self._rx_hooks) or self._wants_frames
+            # a node that watches the frames undecoded (the bus monitor) has its on_frame
+            # called by the port; one that decodes them, or hooks on them, the general path
+            watches = self._wants_frames and not self._rx_hooks and not self.node.decode_frames
+            general = bool(self._rx_hooks) or (self._wants_frames and not watches)
             inputs = self.inputs
             self.port = KERNEL.Port(
                 self._subscribed,
@@ -108,6 +111,7 @@ class NodeRuntime:
                 self._general,
                 self._malformed,
                 general,
+                self.node.on_frame if watches else None,
             )
             # the hooks, where there are any, run from the compiled sender: their on_tick
             # before the step, their on_tx on each frame made (`_hooked`) as `transmit` does

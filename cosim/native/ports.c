@@ -6,7 +6,9 @@
  * of each, the tables of its Inputs (latest values, the tick and the frame each message
  * last came in), and the runtime's general path (`slow`) for what the fast path does not
  * take: extended, remote and error frames and unknown IDs, or every frame of a runtime with
- * hooks or an on_frame (`general`). */
+ * hooks or an on_frame that decodes (`general`). A runtime whose node watches the frames
+ * undecoded (the bus monitor) has its on_frame called from here (`on_frame`) for each frame
+ * the fast path took, as the general path would. */
 #include "kernel.h"
 
 #include <stddef.h>
@@ -21,6 +23,7 @@ typedef struct {
     PyObject *problem; /* problem(frame, detail): a malformed frame, counted */
     PyObject *bus;     /* the bus the runtime sends on: its own frames are not its input */
     PyObject *pending; /* a general port's frames of one dispatch */
+    PyObject *on_frame; /* on_frame(tick, frame, None) of each frame taken, or None */
     int general;
     Py_ssize_t received; /* frames dispatch gave it */
 } PortObject;
@@ -37,6 +40,7 @@ static int Port_traverse(PortObject *self, visitproc visit, void *arg) {
     Py_VISIT(self->problem);
     Py_VISIT(self->bus);
     Py_VISIT(self->pending);
+    Py_VISIT(self->on_frame);
     return 0;
 }
 
@@ -50,6 +54,7 @@ static int Port_clear(PortObject *self) {
     Py_CLEAR(self->problem);
     Py_CLEAR(self->bus);
     Py_CLEAR(self->pending);
+    Py_CLEAR(self->on_frame);
     return 0;
 }
 
@@ -61,10 +66,11 @@ static void Port_dealloc(PortObject *self) {
 
 static PyObject *Port_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
     PyObject *subscribed, *values, *last_tick, *last_frame, *inputs, *slow, *problem;
+    PyObject *on_frame = Py_None;
     int general;
-    if (!PyArg_ParseTuple(args, "O!O!O!O!OOOp", &PyDict_Type, &subscribed, &PyDict_Type,
+    if (!PyArg_ParseTuple(args, "O!O!O!O!OOOp|O", &PyDict_Type, &subscribed, &PyDict_Type,
                           &values, &PyDict_Type, &last_tick, &PyDict_Type, &last_frame,
-                          &inputs, &slow, &problem, &general))
+                          &inputs, &slow, &problem, &general, &on_frame))
         return NULL;
     PortObject *self = (PortObject *)type->tp_alloc(type, 0);
     if (self == NULL) return NULL;
@@ -77,6 +83,7 @@ static PyObject *Port_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
     self->problem = Py_NewRef(problem);
     self->bus = Py_NewRef(Py_None);
     self->general = general;
+    self->on_frame = Py_NewRef(on_frame);
     self->pending = PyList_New(0);
     if (self->pending == NULL) {
         Py_DECREF(self);
@@ -137,6 +144,12 @@ static int take(PortObject *p, PyObject *tick, PyObject *frame) {
             r = -1;
     }
     frame_release(&v);
+    if (r == 1 && p->on_frame != Py_None) { /* as the general path: the tick, then on_frame */
+        if (PyObject_SetAttr(p->inputs, tick_name, tick) < 0) return -1;
+        PyObject *done = PyObject_CallFunctionObjArgs(p->on_frame, tick, frame, Py_None, NULL);
+        if (done == NULL) return -1;
+        Py_DECREF(done);
+    }
     return r;
 }
 
@@ -206,7 +219,7 @@ PyTypeObject PortType = {
     .tp_clear = (inquiry)Port_clear,
     .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
     .tp_doc = "Port(subscribed, values, last_tick, last_frame, inputs, slow, problem, "
-              "general): the receive side of a node runtime",
+              "general[, on_frame]): the receive side of a node runtime",
     .tp_methods = Port_methods,
     .tp_getset = Port_getset,
     .tp_new = Port_new,
