@@ -97,8 +97,7 @@ class NodeRuntime:
         for hook in self.hooks:
             hook.on_start(self)
         if KERNEL is not None and NATIVE:
-            # a node that watches the frames undecoded (the bus monitor) has its on_frame
-            # called by the port; one that decodes them, or hooks on them, the general path
+            # a node watching frames undecoded (the monitor): on_frame from the port
             watches = self._wants_frames and not self._rx_hooks and not self.node.decode_frames
             general = bool(self._rx_hooks) or (self._wants_frames and not watches)
             inputs = self.inputs
