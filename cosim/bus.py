@@ -8,10 +8,18 @@ from typing import Any, Literal
 import can
 
 from cosim.errors import ConfigError, SimulationError
-from cosim.options import BACKENDS, DEFAULT_PORT, IN_PROCESS, MULTI_PROCESS
+from cosim.options import BACKENDS, DEFAULT_PORT, IN_PROCESS, MULTI_PROCESS, SILKIT
 from cosim.timedbus import DEFAULT_BITRATE, DEFAULT_TX_BUFFERS
 
-__all__ = ["BACKENDS", "DEFAULT_CHANNEL", "DEFAULT_PORT", "IN_PROCESS", "MULTI_PROCESS", "BusSpec"]
+__all__ = [
+    "BACKENDS",
+    "DEFAULT_CHANNEL",
+    "DEFAULT_PORT",
+    "IN_PROCESS",
+    "MULTI_PROCESS",
+    "SILKIT",
+    "BusSpec",
+]
 
 
 @dataclass
@@ -21,13 +29,15 @@ class BusSpec:
     None is the ideal bus, which carries any number of frames at once (the multi-process
     buses carry frames as their transport does). ``tx_buffers``: the frames each
     identifier's transmit queue holds in a node's controller on the timed bus. ``port``: the
-    udp_multicast port (python-can's default where None)."""
+    udp_multicast port (python-can's default where None). On SIL Kit, ``channel`` is the CAN
+    network's name and ``registry`` the registry's URI (None: the run starts its own)."""
 
     interface: str = "rbs_local"
     channel: str | None = None
     port: int | None = None
     bitrate: int | None | Literal["default"] = "default"
     tx_buffers: int = DEFAULT_TX_BUFFERS
+    registry: str | None = None
 
     def __post_init__(self):
         if self.interface not in DEFAULT_CHANNEL:  # a name from the environment ($RBS_BUS)
@@ -44,6 +54,9 @@ class BusSpec:
                 f"the timed bus runs in one process ({', '.join(IN_PROCESS)}); "
                 f"{self.interface} carries frames as they come: use bitrate none"
             )
+        r = self.registry
+        if r is not None and (not isinstance(r, str) or not r.startswith("silkit://")):
+            raise ConfigError(f"registry must be a silkit://HOST:PORT URI, got {r!r}")
         n = self.tx_buffers
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ConfigError(f"tx_buffers must be a whole number of frames >= 1, got {n!r}")
@@ -83,4 +96,5 @@ DEFAULT_CHANNEL = {
     "virtual": "rbs",
     "udp_multicast": "239.74.163.2",
     "socketcan": "vcan0",
+    "silkit": "CAN1",  # the network's name, as in SIL Kit's own demos
 }

@@ -14,7 +14,9 @@ from cosim.cli import from_env
 IN_PROCESS = ("rbs_local", "virtual")
 #: Backends with one process per node.
 MULTI_PROCESS = ("udp_multicast", "socketcan")
-BACKENDS = IN_PROCESS + MULTI_PROCESS
+#: Vector SIL Kit: one participant per group of nodes, on a SIL Kit CAN network.
+SILKIT = "silkit"
+BACKENDS = (*IN_PROCESS, *MULTI_PROCESS, SILKIT)
 #: The buses another process can join while a run is on them (`rbs dump`, `rbs monitor`).
 LIVE_BUSES = MULTI_PROCESS
 #: The data port of a multi-process run where none is given (python-can's tools look here);

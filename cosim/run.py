@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.bus import DEFAULT_PORT, MULTI_PROCESS, BusSpec
+from cosim.bus import DEFAULT_PORT, MULTI_PROCESS, SILKIT, BusSpec
 from cosim.carriers import Inline, OnBus
 from cosim.channel import Lockstep
 from cosim.codec import Database
@@ -64,7 +64,8 @@ class RunOptions:
     the hooks of each node by name, trace comments, and for multi-process runs the plan the
     nodes are sent (``plan``, a record only the nodes read), the lockstep channel, how to
     start a node's process (``spawn(name, index, run)``; None: the nodes are started
-    elsewhere and the scheduler waits ``startup`` seconds for them)."""
+    elsewhere and the scheduler waits ``startup`` seconds for them). On SIL Kit the
+    processes are ``participants``, each a group of nodes, and ``spawn`` starts a group."""
 
     folder: RunFolder | None = None
     record: dict[str, Any] = field(default_factory=dict)
@@ -78,6 +79,7 @@ class RunOptions:
     lockstep: Lockstep = field(default_factory=Lockstep)
     spawn: Callable[[str, int, int], list[str]] | None = None
     startup: float = STARTUP
+    participants: Sequence[tuple[str, Sequence[str]]] = ()  # SIL Kit: (group, its nodes)
 
 
 def execute(
@@ -129,6 +131,8 @@ def _run(
     """The run itself; returns the summary of the bus and of every node."""
     if bus.interface in MULTI_PROCESS:
         return _run_processes(db, nodes, local, ctx, n_ticks, bus, o)
+    if bus.interface == SILKIT:
+        return _run_silkit(db, nodes, local, ctx, n_ticks, bus, o)
     buses = [bus.open(rx_filters(db, node.rx)) for node in [*nodes, *local]]
     try:
         ports = buses if wire is None else [wire.controller(b) for b in buses]
@@ -186,6 +190,32 @@ def _run_processes(
         carrier.close()
         if mirror is not None:
             mirror.close()
+
+
+def _run_silkit(db, nodes, local, ctx, n_ticks, bus, o) -> dict:
+    """One SIL Kit participant per group of nodes, the logger and the observers in the
+    run's own (`cosim.silkit.scheduler`)."""
+    from cosim.silkit.scheduler import SilKitRun
+
+    if ctx.folder is None:
+        raise ConfigError("a run on silkit needs a run folder")
+    groups = o.participants or [(n.name, [n.name]) for n in nodes]
+    spawn = None if o.spawn is None else (lambda group, i: o.spawn(group, i, 0))
+    run = SilKitRun(groups, o.plan, bus.registry, bus.where, ctx.dt, spawn, o.startup)
+    try:
+        runtimes = [NodeRuntime(n, db, Outbox(), ctx.dt) for n in local]
+        for rt in runtimes:
+            rt.start(ctx)
+        reports = run.run(runtimes, n_ticks, o.realtime, o.progress)
+        summary: dict = {"pace": run.pace}
+        by_node = {k: v for r in reports.values() for k, v in r["summaries"].items()}
+        summary.update({n.name: by_node[n.name] for n in nodes})
+        for file in sorted({f for r in reports.values() for f in r["files"]}):
+            ctx.folder.adopt(file)
+        summary.update({rt.node.name: rt.finish() for rt in runtimes})
+        return summary
+    finally:
+        run.close()
 
 
 def _carrier(db: Database, bus: BusSpec, loopback: bool):

@@ -141,7 +141,7 @@ class Scheduler:
     def step(self, local: Sequence[NodeRuntime], n_ticks: int, realtime, progress) -> None:
         """Ticks 0 .. n_ticks-1 and the last receive phase, with the local runtimes."""
         pacer = Pacer(self.dt, realtime)
-        pace = _PaceWatch(realtime, self.dt, self.names, self.report)
+        pace = PaceWatch(realtime, self.dt, self.names, self.report)
         for rt in local:
             rt.inputs.tick = 0
         for k in range(n_ticks):
@@ -207,7 +207,7 @@ def _sent_by(rt: NodeRuntime, tick: int) -> list[can.Message]:
     return frames
 
 
-class _PaceWatch:
+class PaceWatch:
     """Says, once and then every `PACE_EVERY` seconds, when a paced run falls behind: the
     factor it reaches, the one asked, and the participant whose TICK came last most often."""
 

@@ -39,14 +39,15 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
         "(default: $RBS_REALTIME, else as fast as possible)",
     )
     _bus_arguments(p)
+    _silkit_arguments(p)
     _output_arguments(p)
     p.add_argument(
         "--nodes",
         choices=("spawn", "external"),
         default="spawn",
-        help="on udp_multicast or socketcan: start a process for every node (spawn, the "
-        "default), or wait for nodes started elsewhere with `rbs node NAME`, one container "
-        "each (external)",
+        help="on udp_multicast, socketcan or silkit: start a process for every node (every "
+        "participant on silkit: spawn, the default), or wait for those started elsewhere with "
+        "`rbs node NAME`, one container each (external)",
     )
     p.add_argument(
         "--wait",
@@ -74,6 +75,30 @@ def _bus_arguments(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="on the timed bus, the frames of one ID a node's controller holds; a frame sent "
         f"to a full queue is dropped and counted (default: {DEFAULT_TX_BUFFERS})",
+    )
+
+
+def _silkit_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("Vector SIL Kit (--bus silkit)")
+    g.add_argument(
+        "--registry",
+        metavar="silkit://HOST:PORT",
+        default=from_env("RBS_REGISTRY"),
+        help="the SIL Kit registry to join (default: $RBS_REGISTRY, else the run starts one of "
+        "its own on a free port of 127.0.0.1)",
+    )
+    g.add_argument(
+        "--network",
+        metavar="NAME",
+        help="the SIL Kit CAN network the frames travel on (default: CAN1)",
+    )
+    g.add_argument(
+        "--participants",
+        metavar="GROUPS",
+        help="which nodes share a participant (one process): groups separated by commas, each "
+        "nodes joined by + (plant+driver), ecus (the six ECUs) or all; each: one participant a "
+        "node; a node no group names is one of its own (default: all, the fastest; "
+        "benchmarks/closed_loop.py reports each grouping's cost)",
     )
 
 
@@ -114,7 +139,25 @@ def add_node_command(sub: argparse._SubParsersAction) -> None:
         "started like this, whose defaults (the port, the index from the node's place in "
         "the run) join it.",
     )
-    p.add_argument("name", choices=NODES, help="the node")
+    p.add_argument(
+        "name",
+        help="the node (driver, ptc, bcu, engine_ecu, motor1_cu, motor2_cu, brake_cu, plant); "
+        "on silkit the participant: a node or a group of the run's --participants",
+    )
+    p.add_argument(
+        "--bus",
+        choices=("lockstep", "silkit"),
+        default="silkit" if from_env("RBS_BUS") == "silkit" else "lockstep",
+        help="how the run is joined: its lockstep channel (udp_multicast or socketcan runs, "
+        "the default) or Vector SIL Kit (default: silkit where $RBS_BUS is)",
+    )
+    p.add_argument(
+        "--registry",
+        metavar="silkit://HOST:PORT",
+        default=from_env("RBS_REGISTRY", "silkit://localhost:8500"),
+        help="on silkit, the registry of the run (default: $RBS_REGISTRY, else SIL Kit's "
+        "silkit://localhost:8500)",
+    )
     p.add_argument(
         "--port",
         type=int,
@@ -146,6 +189,17 @@ def _node(args: argparse.Namespace) -> int:
 
     if args.parent is not None:
         die_with_parent(args.parent)
+    if not args.wait > 0:
+        raise ConfigError(f"--wait must be positive, got {args.wait}")
+    if args.bus == "silkit":
+        from scenarios.run import serve_group
+
+        if not args.registry.startswith("silkit://"):
+            raise ConfigError(f"--registry must be a silkit://HOST:PORT URI, got {args.registry}")
+        serve_group(args.name, args.registry, wait=args.wait, quiet=args.parent is not None)
+        return 0
+    if args.name not in NODES:
+        raise ConfigError(f"no node '{args.name}': one of {', '.join(NODES)}")
     index = NODES.index(args.name) if args.index is None else args.index
     if not 0 <= index < 255:
         raise ConfigError(f"--index must be 0..254, got {index}")
@@ -202,6 +256,7 @@ def _run(args: argparse.Namespace) -> int:
             observers=[*observers, *monitors],
             external=external,
             startup=args.wait,
+            participants=args.participants,
         )
     finally:
         bar.close()
@@ -219,14 +274,19 @@ def _bus_of(args: argparse.Namespace) -> tuple[BusSpec, bool]:
     if not args.wait > 0:
         raise ConfigError(f"--wait must be positive, got {args.wait}")
     external = args.nodes == "external"
-    if external and args.bus not in MULTI_PROCESS:
-        raise ConfigError(f"--nodes external needs --bus {' or '.join(MULTI_PROCESS)}")
+    if external and args.bus not in (*MULTI_PROCESS, "silkit"):
+        raise ConfigError(f"--nodes external needs --bus {', '.join(MULTI_PROCESS)} or silkit")
+    silkit = args.bus == "silkit"
+    for option in ("registry", "network", "participants"):
+        if getattr(args, option) is not None and not silkit and option != "registry":
+            raise ConfigError(f"--{option} is for --bus silkit")
     bus = BusSpec(
         args.bus,
-        args.channel,
+        args.network or args.channel if silkit else args.channel,
         port=port_of(args.port),
         bitrate=bitrate(args.bitrate),
         tx_buffers=args.tx_buffers,
+        registry=args.registry if silkit else None,
     )
     return bus, external
 

@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from cosim.bus import MULTI_PROCESS, BusSpec
+from cosim.bus import MULTI_PROCESS, SILKIT, BusSpec
 from cosim.carriers import Inline, OnBus
 from cosim.channel import Lockstep
 from cosim.errors import ConfigError
@@ -44,12 +44,14 @@ def run(
     observers: Sequence[Node] = (),
     external: bool = False,
     startup: float = STARTUP,
+    participants: str | None = None,
 ) -> RunResult:
     """Runs a scenario's plan in this process, or for a multi-process bus one process per
     node: on the bus's port (and the two above it for control) if it names one, else on
     free ports. The node processes are spawned here, or with ``external`` started elsewhere
     (`rbs node NAME`, containers) and waited for; ``startup`` seconds for all to come up.
-    ``loss`` drops that share of the lockstep's datagrams, for testing."""
+    ``loss`` drops that share of the lockstep's datagrams, for testing. On SIL Kit,
+    ``participants`` groups the nodes (`scenarios.participants`)."""
     plan = what if isinstance(what, RunPlan) else build(what)
     bus = bus or BusSpec()
     folder = out if isinstance(out, RunFolder) or out is None else RunFolder(out)
@@ -68,6 +70,8 @@ def run(
     )
     if bus.interface in MULTI_PROCESS:
         bus = _multi_process(plan, bus, options, folder, external, loss, startup)
+    elif bus.interface == SILKIT:
+        _silkit(plan, bus, options, folder, external, startup, participants)
     ctx = NodeContext(plan.scenario.dt, plan.scenario.seed, plan.db, folder)
     return execute(plan.db, plan.nodes(), ctx, plan.n_ticks, bus, options)
 
@@ -98,6 +102,29 @@ def _multi_process(
     if not external:  # else the nodes are started elsewhere: the scheduler waits
         options.spawn = _spawn(port, loss)
     return replace(bus, port=port)
+
+
+def _silkit(plan, bus, options, folder, external, startup, participants) -> None:
+    """The groups of a run on SIL Kit and how their processes start."""
+    from scenarios.participants import DEFAULT, groups
+
+    if folder is None:
+        raise ConfigError("a run on silkit needs a run folder")
+    if external and not bus.registry:
+        raise ConfigError("participants started elsewhere need the run's --registry")
+    options.participants = groups(participants or DEFAULT, [n.name for n in plan.nodes()])
+    options.startup = startup
+    options.plan = {
+        **plan.record(),
+        "folder": str(folder.path),
+        "bus": {"interface": bus.interface, "channel": bus.where},
+    }
+    if not external:
+        parent = os.getpid()
+        options.spawn = lambda group, index, run: [
+            *(sys.executable, "-m", "cosim.cli", "node", group, "--bus", SILKIT),
+            *("--parent", str(parent)),
+        ]
 
 
 def _spawn(port: int, loss: float) -> Callable[[str, int, int], list[str]]:
@@ -135,14 +162,17 @@ def prepare(name: str, index: int) -> Callable[[dict], Part]:
         folder = RunFolder(record["folder"], join=True)  # shared with the scheduler
         ctx = NodeContext(plan.scenario.dt, plan.scenario.seed, plan.db, folder)
         bus = BusSpec(record["bus"]["interface"], record["bus"]["channel"], bitrate=None)
-        if bus.interface == "socketcan":
+        if bus.interface == SILKIT:
+            carrier = None
+        elif bus.interface == "socketcan":
             hears = [(plan.db.codec(m).frame_id, plan.db.codec(m).is_extended) for m in node.rx]
             known = [(c.frame_id, c.is_extended) for c in plan.db.codecs]
             carrier = OnBus(bus.open(rx_filters(plan.db, node.rx)), known, bus.where, hears)
         else:
             carrier = Inline(plan.db.codec(m).frame_id for m in node.rx)
         hooks = plan.hooks().get(name, [])
-        return Part(node, hooks, ctx, carrier, record["names"], plan.n_ticks, folder.written)
+        names = record.get("names", [])
+        return Part(node, hooks, ctx, carrier, names, plan.n_ticks, folder.written)
 
     return part
 
@@ -150,6 +180,14 @@ def prepare(name: str, index: int) -> Callable[[dict], Part]:
 def serve_node(name: str, index: int, where: Lockstep, run: int = 0, wait: float = 120.0) -> None:
     """The body of a node process: one node of the run on ``where``, until it ends."""
     serve(name, index, where, prepare(name, index), run=run, wait=wait)
+
+
+def serve_group(group: str, registry: str, wait: float = 120.0, quiet: bool = False) -> None:
+    """The body of a SIL Kit participant process: the nodes of ``group``, until the run
+    ends."""
+    from cosim.silkit.member import serve as serve_silkit
+
+    serve_silkit(group, registry, lambda record, name: prepare(name, 0)(record), wait, quiet)
 
 
 def free_port() -> int:

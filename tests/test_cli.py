@@ -33,6 +33,7 @@ COMMANDS = {
     "plot": "--signals",
     "reproduce": "--workers",
     "run": "--bitrate",
+    "silkit": "--registry",
 }
 
 

@@ -1,0 +1,300 @@
+"""One SIL Kit participant of a run: SIL Kit's coordinated lifecycle, its time
+synchronisation at the run's tick, a CAN controller on the run's network, and the run's
+topics (its plan, the reports).
+
+Tick k is the simulation step at ``k dt``. SIL Kit runs a participant's step at ``k dt`` only
+once every other one has finished its step at ``(k-1) dt``, and delivers what a participant
+sent in a step before it announces the next: so at step k every frame sent in tick k-1 is in,
+as on every other bus of the testbed. A frame is stamped by SIL Kit with its sender's
+virtual time; frames of the tick being run elsewhere may already be in, and wait for the
+next. Received frames are taken by tick (`take`), in the canonical order.
+
+The handlers run on SIL Kit's own thread, the step too (SIL Kit's synchronous step handler);
+the caller's thread waits in `wait`, where it can watch processes and the clock. A step that
+raises reports the error to SIL Kit, which stops the run everywhere, and `wait` raises it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes as C
+import os
+import threading
+import time
+from collections.abc import Callable, Sequence
+
+import can
+
+from cosim.errors import ConfigError, SimulationError
+from cosim.frames import canonical, make_frame
+from cosim.silkit import capi
+
+#: The participants' configuration: SIL Kit's own log to stdout at ``$RBS_SILKIT_LOG`` (off
+#: by default: what goes wrong is said in one line of ours), and the messages of a step sent
+#: together at its end (SIL Kit's message aggregation: 17x real time against 13x without, for
+#: 300 s of Profile 1 in two participants here).
+LOG_ENV = "RBS_SILKIT_LOG"
+CONFIG = (
+    '{"Logging": {"Sinks": [{"Type": "Stdout", "Level": "%s"}]}, '
+    '"Experimental": {"TimeSynchronization": {"EnableMessageAggregation": "On"}}}'
+)
+PLAN_TOPIC, REPORT_TOPIC = "rbs/plan", "rbs/report"
+MEDIA = b"application/json"
+
+
+def configuration(lib: capi.Library) -> capi.P:
+    level = os.environ.get(LOG_ENV, "off").strip().capitalize()
+    if level not in ("Trace", "Debug", "Info", "Warn", "Error", "Critical", "Off"):
+        raise ConfigError(
+            f"${LOG_ENV}={level.lower()}: one of trace, debug, info, warn, error, critical, off"
+        )
+    cfg = capi.handle()
+    lib.ParticipantConfiguration_FromString(C.byref(cfg), (CONFIG % level).encode())
+    return cfg
+
+
+class Participant:
+    """``name`` on the registry at ``registry``; `open_can` puts it on a CAN network with the
+    run's tick, `lifecycle` has ``step(k)`` run tick k."""
+
+    def __init__(self, lib: capi.Library, name: str, registry: str):
+        self.lib, self.name, self.registry = lib, name, registry
+        self.network, self.dt, self.step_ns = "", 0.0, 0
+        self.handle = capi.handle()
+        self._keep: list = []  # the callbacks and buffers SIL Kit holds pointers to
+        self.error: BaseException | None = None
+        self.done = threading.Event()
+        self.state = 0
+        self.inbox: dict[int, list[can.Message]] = {}
+        self.taken = -1
+        self.late = 0
+        try:
+            lib.Participant_Create(
+                C.byref(self.handle), configuration(lib), name.encode(), registry.encode()
+            )
+        except SimulationError as exc:
+            raise SimulationError(
+                f"participant '{name}' cannot join the SIL Kit registry at {registry}: "
+                f"{_reason(exc)}"
+            ) from None
+        self.can: capi.P | None = None
+        self.lifecycle_service: capi.P | None = None
+
+    # -- the CAN controller -----------------------------------------------------------------
+
+    def open_can(self, network: str, dt: float, receive: bool = True) -> None:
+        """The CAN controller on ``network``, whose frames are taken by ticks of ``dt``
+        seconds; frames received go to the inbox."""
+        self.network, self.dt, self.step_ns = network, dt, round(dt * 1e9)
+        self.can = capi.handle()
+        self.lib.CanController_Create(C.byref(self.can), self.handle, b"CAN", self.network.encode())
+        if receive:
+            handler = capi.CanFrameHandler(self._on_frame)
+            self._keep.append(handler)
+            self.lib.CanController_AddFrameHandler(
+                self.can, None, handler, capi.RECEIVE, C.byref(C.c_uint64())
+            )
+        self._frame = capi.make(capi.CanFrame)
+        self._payload = (C.c_uint8 * 64)()
+        self._frame.data.data = C.cast(self._payload, C.POINTER(C.c_uint8))
+
+    def _on_frame(self, _ctx, _controller, event) -> None:
+        e = event.contents
+        f = e.frame.contents
+        tick = e.timestamp // self.step_ns
+        if tick <= self.taken:
+            self.late += 1  # SIL Kit's ordering says never; counted, never delivered
+            return
+        data = C.string_at(f.data.data, f.data.size) if f.data.size else b""
+        frame = make_frame(tick * self.dt, f.id, bool(f.flags & capi.FLAG_IDE), data)
+        if f.flags & capi.FLAG_RTR:
+            frame.is_remote_frame, frame.dlc = True, f.dlc
+        self.inbox.setdefault(tick, []).append(frame)
+
+    def send(self, frames: Sequence[can.Message]) -> None:
+        """Sends frames on the network, stamped by SIL Kit with this step's time."""
+        frame, payload, send, ctl = self._frame, self._payload, self.lib.dll, self.can
+        for f in frames:
+            data = f.data
+            n = len(data)
+            if n > 8:
+                raise SimulationError(
+                    f"frame 0x{f.arbitration_id:X} has {n} data bytes: the SIL Kit bus carries "
+                    "classical CAN frames (8 at most)"
+                )
+            payload[:n] = data
+            frame.id = f.arbitration_id
+            frame.flags = (capi.FLAG_IDE if f.is_extended_id else 0) | (
+                capi.FLAG_RTR if f.is_remote_frame else 0
+            )
+            frame.dlc = f.dlc
+            frame.data.size = n
+            rc = send.SilKit_CanController_SendFrame(ctl, C.byref(frame), None)
+            if rc:
+                raise SimulationError(f"cannot send on SIL Kit network {self.network}: {rc}")
+
+    def take(self, tick: int) -> list[can.Message]:
+        """The frames sent elsewhere in ``tick``, in the canonical order."""
+        self.taken = tick
+        for old in [t for t in self.inbox if t < tick]:  # none, by SIL Kit's ordering
+            self.late += len(self.inbox.pop(old))
+        return canonical(self.inbox.pop(tick, []))
+
+    # -- the run's topics -------------------------------------------------------------------
+
+    def _spec(self, topic: str) -> capi.DataSpec:
+        spec = capi.make(capi.DataSpec)
+        spec.topic, spec.media_type = topic.encode(), MEDIA
+        self._keep.append(spec)
+        return spec
+
+    def publisher(self, topic: str, history: int = 0) -> Callable[[bytes], None]:
+        """A function that publishes bytes on ``topic`` (``history`` 1: a subscriber that
+        comes later gets the last)."""
+        pub = capi.handle()
+        self.lib.DataPublisher_Create(
+            C.byref(pub), self.handle, topic.encode(), C.byref(self._spec(topic)), history
+        )
+
+        def publish(data: bytes) -> None:
+            buf = (C.c_uint8 * len(data)).from_buffer_copy(data)
+            vec = capi.ByteVector(C.cast(buf, C.POINTER(C.c_uint8)), len(data))
+            self.lib.DataPublisher_Publish(pub, C.byref(vec))
+
+        return publish
+
+    def subscribe(self, topic: str, on_data: Callable[[bytes], None]) -> None:
+        """Calls ``on_data(bytes)`` on SIL Kit's thread for each message on ``topic``."""
+
+        def handler(_ctx, _sub, event) -> None:
+            e = event.contents
+            try:
+                on_data(C.string_at(e.data.data, e.data.size))
+            except BaseException as exc:  # noqa: BLE001 - never into SIL Kit's thread
+                self.error = self.error or exc
+
+        callback = capi.DataHandler(handler)
+        self._keep.append(callback)
+        self.lib.DataSubscriber_Create(
+            C.byref(capi.handle()),
+            self.handle,
+            topic.encode(),
+            C.byref(self._spec(topic)),
+            None,
+            callback,
+        )
+
+    # -- the lifecycle ------------------------------------------------------------------------
+
+    def lifecycle(self, step: Callable[[int], None]) -> None:
+        """The coordinated lifecycle, and the time synchronisation calling ``step(k)`` at
+        each tick; the CAN controller starts once communication is ready."""
+        config = capi.make(capi.LifecycleConfiguration)
+        config.operation_mode = capi.COORDINATED
+        self.lifecycle_service = svc = capi.handle()
+        self.lib.LifecycleService_Create(C.byref(svc), self.handle, C.byref(config))
+
+        def ready(_ctx, _svc) -> None:
+            if self.can is not None:
+                self.lib.CanController_Start(self.can)
+
+        def on_step(_ctx, _svc, now: int, _duration: int) -> None:
+            if self.error is not None:
+                return
+            try:
+                step(now // self.step_ns)
+            except BaseException as exc:  # noqa: BLE001 - never into SIL Kit's thread
+                self.fail(exc)
+
+        handlers = [capi.LifecycleHandler(ready), capi.StepHandler(on_step)]
+        self._keep += handlers
+        self.lib.LifecycleService_SetCommunicationReadyHandler(svc, None, handlers[0])
+        sync = capi.handle()
+        self.lib.TimeSyncService_Create(C.byref(sync), svc)
+        self.lib.TimeSyncService_SetSimulationStepHandler(sync, None, handlers[1], self.step_ns)
+
+    def fail(self, exc: BaseException) -> None:
+        """Records the error and tells SIL Kit, which stops the run."""
+        if self.error is None:
+            self.error = exc
+        reason = (str(exc) or type(exc).__name__).encode(errors="replace")[:1000]
+        with contextlib.suppress(SimulationError):
+            self.lib.LifecycleService_ReportError(self.lifecycle_service, reason)
+
+    def stop(self, why: str) -> None:
+        """Ends the run for every participant (SIL Kit's coordinated stop)."""
+        self.lib.LifecycleService_Stop(self.lifecycle_service, why.encode())
+
+    def start(self) -> None:
+        """Starts the lifecycle; `wait` follows it to its end."""
+        self.lib.LifecycleService_StartLifecycle(self.lifecycle_service)
+        threading.Thread(target=self._wait_lifecycle, daemon=True).start()
+
+    def _wait_lifecycle(self) -> None:
+        state = C.c_int16()
+        try:
+            self.lib.LifecycleService_WaitForLifecycleToComplete(
+                self.lifecycle_service, C.byref(state)
+            )
+        except SimulationError as exc:
+            self.error = self.error or exc
+        self.state = state.value
+        self.done.set()
+
+    def wait(self, watch: Callable[[], None] = lambda: None, every: float = 0.1) -> int:
+        """Until the lifecycle ends: calls ``watch()`` meanwhile (it may raise), then raises
+        the step's error if there was one. Returns the last state."""
+        while not self.done.wait(every):
+            if self.error is not None:
+                break
+            watch()
+        if self.error is not None:
+            raise self.error
+        return self.state
+
+    def close(self) -> None:
+        if self.handle:
+            with contextlib.suppress(SimulationError):
+                self.lib.Participant_Destroy(self.handle)
+            self.handle = capi.handle()
+
+
+def _reason(exc: SimulationError) -> str:
+    text = str(exc)
+    text = text.split(": ", 1)[1] if ": " in text else text
+    return text.removeprefix("ERROR: ")
+
+
+class Registry:
+    """A SIL Kit registry in this process, listening on ``listen`` (port 0: any free one);
+    ``uri`` is where it is."""
+
+    def __init__(self, lib: capi.Library, listen: str = "silkit://127.0.0.1:0"):
+        self.lib = lib
+        self.handle = capi.handle()
+        lib.Vendor_Vector_SilKitRegistry_Create(C.byref(self.handle), configuration(lib))
+        out = C.c_char_p()
+        try:
+            lib.Vendor_Vector_SilKitRegistry_StartListening(
+                self.handle, listen.encode(), C.byref(out)
+            )
+        except SimulationError as exc:
+            self.close()
+            raise SimulationError(
+                f"cannot start a SIL Kit registry on {listen}: {_reason(exc)}"
+            ) from None
+        self.uri = out.value.decode()
+
+    def close(self) -> None:
+        if self.handle:
+            self.lib.Vendor_Vector_SilKitRegistry_Destroy(self.handle)
+            self.handle = capi.handle()
+
+
+def wait_until(done: Callable[[], bool], seconds: float, every: float = 0.02) -> bool:
+    end = time.monotonic() + seconds
+    while not done():
+        if time.monotonic() > end:
+            return False
+        time.sleep(every)
+    return True
