@@ -33,3 +33,15 @@ def pytest_terminal_summary(terminalreporter):
 @pytest.fixture(scope="session")
 def fmu():
     return fmu_path()
+
+
+@pytest.fixture(scope="session")
+def silkit():
+    """Vector SIL Kit, fetched into the cache the first time (`rbs silkit install`)."""
+    from cosim.errors import RbsError
+    from cosim.silkit import install
+
+    try:
+        return install.find() or install.install(report=lambda text: None)
+    except RbsError as exc:
+        pytest.skip(f"no SIL Kit here and none could be fetched: {exc}")

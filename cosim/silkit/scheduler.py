@@ -81,8 +81,12 @@ class Watch:
             self.problem = f"participant '{who}' left the run"
 
     def missing(self) -> list[str]:
-        """The required participants not yet ready to run."""
-        return [n for n in self.names if self.states.get(n, 0) < 40]
+        """The required participants never seen, else those not ready to run (SIL Kit
+        starts none before all are)."""
+        others = [n for n in self.names if n != RUN]
+        return [n for n in others if n not in self.states] or [
+            n for n in others if self.states[n] < 40
+        ]
 
 
 class SilKitRun:

@@ -1,0 +1,183 @@
+"""Vector SIL Kit as the bus (``--bus silkit``): bit-identical to in-process in every
+grouping, Vector's own monitor sees the run, and whatever goes wrong ends in one line."""
+
+import json
+import os
+import signal
+import subprocess
+import time
+
+import pyarrow.parquet as pq
+import pytest
+from support import rbs_cmd
+from test_backends import _wait_for_node, frames
+
+from cosim.bus import BusSpec
+from scenarios.run import run
+from scenarios.scenario import load_scenario
+
+pytestmark = pytest.mark.slow  # each runs the testbed on SIL Kit
+
+
+def in_process(out, duration: float, *faults: str):
+    scenario = load_scenario("profile1").replace(duration=duration, faults=list(faults))
+    run(scenario, out, BusSpec("rbs_local", bitrate=None), trace=True)
+    return out
+
+
+def rbs(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(rbs_cmd(*args), capture_output=True, text=True, timeout=timeout)
+
+
+def same_run(a, b) -> None:
+    """The same signals, the same frames and the same summary of every node."""
+    assert pq.read_table(a / "signals.parquet").equals(pq.read_table(b / "signals.parquet"))
+    assert frames(a) == frames(b)
+    ma, mb = (json.loads((p / "manifest.json").read_text())["summary"] for p in (a, b))
+    nodes = set(ma) - {"pace", "bus"}
+    assert nodes <= set(mb) and {n: ma[n] for n in nodes} == {n: mb[n] for n in nodes}
+
+
+def test_rbs_run_on_silkit_is_bit_identical_to_in_process(silkit, tmp_path):
+    out = tmp_path / "silkit"
+    done = rbs(
+        "run", "profile1", "--duration", "60", "--bus", "silkit", "--trace", "--out", str(out)
+    )
+    assert done.returncode == 0, done.stderr
+    assert "on silkit" in done.stdout
+    same_run(in_process(tmp_path / "local", 60.0), out)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["complete"] is True and manifest["backend"] == "silkit"
+    assert "truth.parquet" in manifest["files"]  # the plant's, written in its own process
+
+
+def test_one_participant_a_node_with_a_fault_gives_the_same_bits(silkit, tmp_path):
+    out = tmp_path / "each"
+    done = rbs(
+        *("run", "profile1", "--duration", "10", "--bus", "silkit", "--participants", "each"),
+        *("--fault", "F9:onset=4", "--network", "Powertrain", "--trace", "--out", str(out)),
+    )
+    assert done.returncode == 0, done.stderr
+    same_run(in_process(tmp_path / "local", 10.0, "F9:onset=4"), out)
+
+
+def registry(silkit):
+    from cosim.silkit.capi import load
+    from cosim.silkit.participant import Registry
+
+    return Registry(load(silkit.library))
+
+
+def test_sil_kit_monitor_lists_the_participants_and_joining_changes_nothing(silkit, tmp_path):
+    reg = registry(silkit)
+    monitor = subprocess.Popen(
+        [str(silkit.program("sil-kit-monitor")), "--connect-uri", reg.uri],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        time.sleep(1.0)  # the monitor joins first, as a tester would
+        out = tmp_path / "watched"
+        args = ("--bus", "silkit", "--registry", reg.uri, "--participants", "plant+driver,ecus")
+        done = rbs("run", "profile1", "--duration", "10", *args, "--trace", "--out", str(out))
+        assert done.returncode == 0, done.stderr
+    finally:
+        monitor.send_signal(signal.SIGINT)
+        seen, _ = monitor.communicate(timeout=10)
+        reg.close()
+    for name in ("rbs", "plant+driver", "ecus"):
+        assert f"New Participant: '{name}'" in seen
+        assert f"ParticipantState of '{name}': Running" in seen
+    assert "New SystemState: Shutdown" in seen
+    same_run(in_process(tmp_path / "local", 10.0), out)
+
+
+def test_participants_started_by_hand_join_a_run_that_waits_for_them(silkit, tmp_path):
+    reg = registry(silkit)
+    try:
+        out = tmp_path / "external"
+        args = ("--bus", "silkit", "--registry", reg.uri, "--nodes", "external")
+        scheduler = subprocess.Popen(
+            rbs_cmd("run", "profile1", "--duration", "5", *args, "--out", str(out)),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        node = rbs("node", "all", "--bus", "silkit", "--registry", reg.uri, timeout=120)
+        _, err = scheduler.communicate(timeout=120)
+    finally:
+        reg.close()
+    assert scheduler.returncode == 0, err
+    assert node.returncode == 0, node.stderr
+    assert "waiting up to 120 s for a run on the SIL Kit registry" in node.stderr
+    same_run_signals = pq.read_table(out / "signals.parquet")
+    local = in_process(tmp_path / "local", 5.0)
+    assert same_run_signals.equals(pq.read_table(local / "signals.parquet"))
+
+
+def test_a_participant_that_never_comes_is_named(silkit, tmp_path):
+    reg = registry(silkit)
+    try:
+        args = ("--bus", "silkit", "--registry", reg.uri, "--nodes", "external", "--wait", "3")
+        done = rbs("run", "profile1", *args, "--out", str(tmp_path), timeout=60)
+    finally:
+        reg.close()
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines()[-1] == (
+        f"rbs run: error: participant(s) all did not come up in 3 s (started? on the SIL Kit "
+        f"registry {reg.uri}?)"
+    )
+
+
+def test_a_killed_participant_is_named_within_5_s_and_the_run_marked_incomplete(silkit, tmp_path):
+    args = ("--duration", "600", "--bus", "silkit", "--participants", "each")
+    proc = subprocess.Popen(
+        rbs_cmd("run", "profile1", *args, "--out", str(tmp_path)),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        victim = _wait_for_node(proc.pid, "bcu")
+        time.sleep(3.0)  # into the run
+        os.kill(victim, signal.SIGKILL)
+        killed = time.monotonic()
+        _, err = proc.communicate(timeout=30)
+        took = time.monotonic() - killed
+    finally:
+        proc.kill()
+    assert proc.returncode == 2
+    assert err.strip().splitlines()[-1].startswith("rbs run: error: participant 'bcu' died")
+    assert took < 5.0
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["complete"] is False and "bcu" in manifest["error"]
+    assert not (tmp_path / "signals.parquet").exists()
+
+
+def test_no_registry_there_is_one_line(silkit, tmp_path):
+    reg = registry(silkit)
+    uri = reg.uri
+    reg.close()  # it was there; now nothing listens on its port
+    done = rbs("run", "profile1", "--bus", "silkit", "--registry", uri, "--out", str(tmp_path))
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        f"rbs run: error: participant 'rbs' cannot join the SIL Kit registry at {uri}: "
+        "Failed to connect to SIL Kit Registry"
+    ]
+    assert json.loads((tmp_path / "manifest.json").read_text())["complete"] is False
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--participants", "plant+brake"], "--participants plant+brake: no node 'brake'"),
+        (["--participants", "ecus,bcu"], "node 'bcu' is in both ecus and bcu"),
+        (["--registry", "tcp://x:1"], "registry must be a silkit://HOST:PORT URI"),
+    ],
+)
+def test_bad_silkit_options_are_one_line(args, says, tmp_path):
+    done = rbs("run", "profile1", "--bus", "silkit", *args, "--out", str(tmp_path), timeout=60)
+    assert done.returncode == 2
+    (line,) = done.stderr.strip().splitlines()
+    assert says in line
