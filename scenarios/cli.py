@@ -230,8 +230,10 @@ def _run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     if external:
+        silkit = args.bus == "silkit"
+        where = f"the SIL Kit registry {bus.registry}" if silkit else f"port {args.port}"
         print(
-            f"waiting up to {args.wait:g} s for nodes {', '.join(NODES)} on port {args.port}",
+            f"waiting up to {args.wait:g} s for nodes {', '.join(NODES)} on {where}",
             file=sys.stderr,
             flush=True,
         )

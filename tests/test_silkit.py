@@ -181,3 +181,91 @@ def test_bad_silkit_options_are_one_line(args, says, tmp_path):
     assert done.returncode == 2
     (line,) = done.stderr.strip().splitlines()
     assert says in line
+
+
+@pytest.fixture
+def two_hosts():
+    """Two network namespaces joined by a veth pair, 10.77.0.1 and 10.77.0.2: two machines
+    as far as SIL Kit can tell (made by the test, removed after it)."""
+    import shutil
+
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("network namespaces need root and iproute2")
+    tag = f"{os.getpid() % 100000}"
+    a, b, va, vb = f"rbsa{tag}", f"rbsb{tag}", f"rbsva{tag}", f"rbsvb{tag}"
+
+    def ip(*args):
+        subprocess.run(["ip", *args], check=True, capture_output=True, timeout=10)
+
+    try:
+        ip("netns", "add", a)
+        ip("netns", "add", b)
+        ip("link", "add", va, "type", "veth", "peer", "name", vb)
+        for ns, dev, addr in ((a, va, "10.77.0.1/24"), (b, vb, "10.77.0.2/24")):
+            ip("link", "set", dev, "netns", ns)
+            ip("-n", ns, "addr", "add", addr, "dev", dev)
+            ip("-n", ns, "link", "set", dev, "up")
+            ip("-n", ns, "link", "set", "lo", "up")
+    except subprocess.CalledProcessError as exc:
+        for ns in (a, b):
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+        pytest.skip(f"cannot make network namespaces here: {exc.stderr.decode().strip()}")
+    yield a, b, vb
+    for ns in (a, b):
+        subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
+
+
+def test_a_run_across_two_network_namespaces_is_bit_identical(silkit, two_hosts, tmp_path):
+    a, b, vb = two_hosts
+    config = tmp_path / "tcp.json"  # TCP only: no local socket between the namespaces
+    config.write_text(json.dumps({"Middleware": {"EnableDomainSockets": False}}))
+    env = {**os.environ, "RBS_SILKIT_CONFIG": str(config)}
+    uri = "silkit://10.77.0.1:8500"
+    out = tmp_path / "two"
+
+    def start(ns, *args):
+        return subprocess.Popen(
+            ["ip", "netns", "exec", ns, *rbs_cmd(*args)],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+
+    reg = start(a, "silkit", "registry", "--registry", uri)
+    procs = [reg]
+    try:
+        time.sleep(1.0)
+        args = ("--bus", "silkit", "--registry", uri)
+        groups = ("--nodes", "external", "--participants", "plant+driver,ecus")
+        procs.append(
+            start(
+                a,
+                "run",
+                "profile1",
+                "--duration",
+                "10",
+                *args,
+                *groups,
+                "--trace",
+                "--out",
+                str(out),
+            )
+        )
+        procs.append(start(a, "node", "plant+driver", *args))
+        procs.append(start(b, "node", "ecus", *args))
+        for proc in procs[1:]:
+            _, err = proc.communicate(timeout=120)
+            assert proc.returncode == 0, err
+    finally:
+        for proc in procs:
+            proc.kill()
+            proc.wait(timeout=10)
+    same_run(in_process(tmp_path / "local", 10.0), out)
+    rx = subprocess.run(
+        ["ip", "netns", "exec", b, "cat", f"/sys/class/net/{vb}/statistics/rx_bytes"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert int(rx.stdout) > 100_000  # the ECUs' frames came over the veth pair

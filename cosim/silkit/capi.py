@@ -166,6 +166,7 @@ _out = C.POINTER(P)
 _FUNCTIONS = {
     "SilKit_ReturnCodeToString": [C.POINTER(C.c_char_p), i32],
     "SilKit_ParticipantConfiguration_FromString": [_out, C.c_char_p],
+    "SilKit_ParticipantConfiguration_FromFile": [_out, C.c_char_p],
     "SilKit_ParticipantConfiguration_Destroy": [P],
     "SilKit_Participant_Create": [_out, P, C.c_char_p, C.c_char_p],
     "SilKit_Participant_Destroy": [P],

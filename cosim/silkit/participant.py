@@ -34,6 +34,10 @@ from cosim.silkit import capi
 #: together at its end (SIL Kit's message aggregation: 17x real time against 13x without, for
 #: 300 s of Profile 1 in two participants here).
 LOG_ENV = "RBS_SILKIT_LOG"
+#: A participant configuration file of SIL Kit's own (YAML or JSON) used instead of ours, for
+#: what ours does not set: e.g. ``Middleware: {EnableDomainSockets: false}``, so that the
+#: participants on one host talk TCP as those on several do.
+CONFIG_ENV = "RBS_SILKIT_CONFIG"
 CONFIG = (
     '{"Logging": {"Sinks": [{"Type": "Stdout", "Level": "%s"}]}, '
     '"Experimental": {"TimeSynchronization": {"EnableMessageAggregation": "On"}}}'
@@ -43,12 +47,19 @@ MEDIA = b"application/json"
 
 
 def configuration(lib: capi.Library) -> capi.P:
+    cfg = capi.handle()
+    path = os.environ.get(CONFIG_ENV)
+    if path:
+        try:
+            lib.ParticipantConfiguration_FromFile(C.byref(cfg), path.encode())
+        except SimulationError as exc:
+            raise ConfigError(f"${CONFIG_ENV}={path}: {_reason(exc)}") from None
+        return cfg
     level = os.environ.get(LOG_ENV, "off").strip().capitalize()
     if level not in ("Trace", "Debug", "Info", "Warn", "Error", "Critical", "Off"):
         raise ConfigError(
             f"${LOG_ENV}={level.lower()}: one of trace, debug, info, warn, error, critical, off"
         )
-    cfg = capi.handle()
     lib.ParticipantConfiguration_FromString(C.byref(cfg), (CONFIG % level).encode())
     return cfg
 
