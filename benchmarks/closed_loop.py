@@ -4,9 +4,13 @@ factor of the closed loop (simulated seconds per wall second) on each backend, w
 without trace files, measured in one run; then where the in-process time goes.
 
 Usage: python benchmarks/closed_loop.py [--seconds 1400] [--multi-seconds 300] [--repeat 3]
+                                        [--silkit-seconds 200]
 
-The multi-process backend is timed over a shorter stretch (its start-up of eight processes
-is excluded by timing two lengths, the best of --repeat each, and taking the difference).
+The multi-process backends are timed over a shorter stretch (their start-up of eight
+processes is excluded by timing two lengths, the best of --repeat each, and taking the
+difference): udp_multicast, and Vector SIL Kit in each grouping of the nodes into participants
+(`--participants`: all, the default; plant+driver,ecus; each), the best of one run each over
+--silkit-seconds, beside udp_multicast over the same.
 Every backend carries the frames at once here (the ideal bus, bitrate none), as the
 multi-process ones always do; benchmarks/timed_bus.py measures the timed bus against it.
 """
@@ -37,15 +41,22 @@ CATEGORIES = {
 }
 
 
-def timed(scenario, bus: BusSpec, trace: bool, repeat: int = 1) -> float:
+def timed(scenario, bus: BusSpec, trace: bool, repeat: int = 1, **how) -> float:
     """Wall time of a run: the best of ``repeat`` (the machine's noise only adds time)."""
     best = float("inf")
     for _ in range(repeat):
         with tempfile.TemporaryDirectory() as out:
             start = time.perf_counter()
-            run(scenario, Path(out), bus, trace=trace)
+            run(scenario, Path(out), bus, trace=trace, **how)
             best = min(best, time.perf_counter() - start)
     return best
+
+
+def started(scenario, seconds: float, bus: BusSpec, trace: bool, repeat: int, **how) -> float:
+    """The real-time factor once started: two lengths timed, their difference."""
+    short = timed(scenario.replace(duration=seconds / 4), bus, trace, repeat, **how)
+    long_ = timed(scenario.replace(duration=seconds), bus, trace, repeat, **how)
+    return 0.75 * seconds / (long_ - short)
 
 
 def shares(scenario) -> dict[str, float]:
@@ -73,6 +84,9 @@ def main() -> None:
         "--multi-seconds", type=float, default=300.0, help="multi-process run length"
     )
     parser.add_argument(
+        "--silkit-seconds", type=float, default=200.0, help="SIL Kit run length (0: none)"
+    )
+    parser.add_argument(
         "--repeat",
         type=int,
         default=3,
@@ -90,16 +104,21 @@ def main() -> None:
             bus = BusSpec(interface, bitrate=None)
             wall = timed(base.replace(duration=seconds), bus, trace, args.repeat)
             rows.append((interface, trace, seconds / wall))
-    short, long_ = args.multi_seconds / 4, args.multi_seconds
     for trace in (False, True):
-        bus = BusSpec("udp_multicast")
-        t_short = timed(base.replace(duration=short), bus, trace, args.repeat)
-        t_long = timed(base.replace(duration=long_), bus, trace, args.repeat)
-        rows.append(("udp_multicast", trace, (long_ - short) / (t_long - t_short)))
+        rtf = started(base, args.multi_seconds, BusSpec("udp_multicast"), trace, args.repeat)
+        rows.append(("udp_multicast", trace, rtf))
+    if args.silkit_seconds:
+        seconds = args.silkit_seconds
+        rows.append(
+            ("udp_multicast", False, started(base, seconds, BusSpec("udp_multicast"), False, 1))
+        )
+        for groups in ("all", "plant+driver,ecus", "each"):
+            rtf = started(base, seconds, BusSpec("silkit"), False, 1, participants=groups)
+            rows.append((f"silkit {groups}", False, rtf))
     reference = rows[0][2]
     for interface, trace, rtf in rows:
         print(
-            f"  {interface:<14} {'with traces' if trace else 'no traces':<12} {rtf:7.1f}x real "
+            f"  {interface:<24} {'with traces' if trace else 'no traces':<12} {rtf:7.1f}x real "
             f"time   ({rtf / reference:.2f} of rbs_local without traces)"
         )
     print("Share of in-process time (rbs_local, no traces; cProfile, 200 s):")
