@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-from support import rbs_cmd
+from support import kill_during_run, rbs_cmd
 
 from cosim.bus import BusSpec
 from scenarios.plan import NODES
@@ -95,39 +95,13 @@ def test_a_killed_node_is_named_within_5_s_and_the_run_marked_incomplete(tmp_pat
     cmd = rbs_cmd(
         "run", "profile1", "--duration", "600", "--bus", "udp_multicast", "--out", str(tmp_path)
     )
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        victim = _wait_for_node(proc.pid, "bcu")
-        time.sleep(1.0)  # let it run a little
-        os.kill(victim, signal.SIGKILL)
-        killed = time.monotonic()
-        _, err = proc.communicate(timeout=30)
-        took = time.monotonic() - killed
-    finally:
-        proc.kill()
-    assert proc.returncode != 0
+    code, err, took = kill_during_run(cmd, "bcu", after=1.0)  # let it run a little
+    assert code != 0
     assert "node 'bcu' died" in err
     assert took < 5.0
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert manifest["complete"] is False and "bcu" in manifest["error"]
     assert not (tmp_path / "signals.parquet").exists()
-
-
-def _wait_for_node(parent: int, name: str) -> int:
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        for pid in os.listdir("/proc"):
-            if not pid.isdigit():
-                continue
-            try:
-                cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-                stat = Path(f"/proc/{pid}/stat").read_text().split()
-            except OSError:
-                continue
-            if b"node" in cmdline and name.encode() in cmdline and int(stat[3]) == parent:
-                return int(pid)
-        time.sleep(0.2)
-    raise AssertionError(f"node process {name} never started")
 
 
 def external_run(port: str, out: Path, *args: str) -> list[str]:

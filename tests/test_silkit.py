@@ -9,8 +9,8 @@ import time
 
 import pyarrow.parquet as pq
 import pytest
-from support import rbs_cmd
-from test_backends import _wait_for_node, frames
+from support import kill_during_run, rbs_cmd
+from test_backends import frames
 
 from cosim.bus import BusSpec
 from scenarios.run import run
@@ -132,22 +132,9 @@ def test_a_participant_that_never_comes_is_named(silkit, tmp_path):
 
 def test_a_killed_participant_is_named_within_5_s_and_the_run_marked_incomplete(silkit, tmp_path):
     args = ("--duration", "600", "--bus", "silkit", "--participants", "each")
-    proc = subprocess.Popen(
-        rbs_cmd("run", "profile1", *args, "--out", str(tmp_path)),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        victim = _wait_for_node(proc.pid, "bcu")
-        time.sleep(3.0)  # into the run
-        os.kill(victim, signal.SIGKILL)
-        killed = time.monotonic()
-        _, err = proc.communicate(timeout=30)
-        took = time.monotonic() - killed
-    finally:
-        proc.kill()
-    assert proc.returncode == 2
+    cmd = rbs_cmd("run", "profile1", *args, "--out", str(tmp_path))
+    code, err, took = kill_during_run(cmd, "bcu", after=3.0)  # into the run
+    assert code == 2
     assert err.strip().splitlines()[-1].startswith("rbs run: error: participant 'bcu' died")
     assert took < 5.0
     manifest = json.loads((tmp_path / "manifest.json").read_text())
