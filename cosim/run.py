@@ -207,7 +207,7 @@ def _run_silkit(db, nodes, local, ctx, n_ticks, bus, o) -> dict:
         for rt in runtimes:
             rt.start(ctx)
         reports = run.run(runtimes, n_ticks, o.realtime, o.progress)
-        summary: dict = {"pace": run.pace}
+        summary: dict = {"pace": run.pace, "silkit": {"foreign_frames": run.foreign}}
         by_node = {k: v for r in reports.values() for k, v in r["summaries"].items()}
         summary.update({n.name: by_node[n.name] for n in nodes})
         for file in sorted({f for r in reports.values() for f in r["files"]}):

@@ -256,3 +256,42 @@ def test_a_run_across_two_network_namespaces_is_bit_identical(silkit, two_hosts,
         check=True,
     )
     assert int(rx.stdout) > 100_000  # the ECUs' frames came over the veth pair
+
+
+def test_frames_of_a_sender_not_in_the_run_are_counted_and_reach_no_node(silkit, tmp_path):
+    import threading
+
+    import can
+
+    from cosim.silkit.capi import load
+    from cosim.silkit.participant import Participant
+
+    reg = registry(silkit)
+    lib = load(silkit.library)
+    intruder = Participant(lib, "intruder", reg.uri)  # no lifecycle: joins at any time
+    intruder.open_can("CAN1", 0.01, tag=0, receive=False)
+    lib.CanController_Start(intruder.can)
+    stop = threading.Event()
+
+    def babble() -> None:  # BattParam_ECU's ID with nonsense, as a second sender would
+        frame = can.Message(arbitration_id=0x2, is_extended_id=False, data=bytes(8))
+        while not stop.wait(0.002):
+            intruder.send([frame])
+
+    sender = threading.Thread(target=babble)
+    sender.start()
+    try:
+        out = tmp_path / "intruded"
+        args = ("--bus", "silkit", "--registry", reg.uri, "--participants", "plant+driver,ecus")
+        done = rbs("run", "profile1", "--duration", "30", *args, "--trace", "--out", str(out))
+    finally:
+        stop.set()
+        sender.join()
+        intruder.close()
+        reg.close()
+    assert done.returncode == 0, done.stderr
+    same_run(in_process(tmp_path / "local", 30.0), out)
+    summary = json.loads((out / "manifest.json").read_text())["summary"]
+    counted = summary["silkit"]["foreign_frames"]
+    assert set(counted) == {"rbs", "plant+driver", "ecus"}
+    assert all(n > 0 for n in counted.values()), counted

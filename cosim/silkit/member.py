@@ -81,7 +81,7 @@ def _run(lib: capi.Library, part: Participant, record: dict, parts: list[Part]) 
         for p, box in zip(parts, boxes, strict=True)
     ]
     report = part.publisher(REPORT_TOPIC)
-    part.open_can(record["bus"]["channel"], ctx.dt)
+    part.open_can(record["bus"]["channel"], ctx.dt, record["tag"])
     _watch_run(lib, part)
     sent: list[list] = [[] for _ in parts]
     wanted = [frozenset(ctx.db.codec(m).frame_id for m in p.node.rx) for p in parts]
@@ -109,7 +109,17 @@ def _run(lib: capi.Library, part: Participant, record: dict, parts: list[Part]) 
         elif k == n_ticks:
             summaries = {rt.node.name: rt.finish() for rt in runtimes}
             files = sorted({f for p in parts for f in p.files})
-            report(encode({"participant": part.name, "summaries": summaries, "files": files}))
+            name, foreign = part.name, part.foreign
+            report(
+                encode(
+                    {
+                        "participant": name,
+                        "summaries": summaries,
+                        "files": files,
+                        "foreign": foreign,
+                    }
+                )
+            )
 
     for rt in runtimes:
         rt.start(ctx)

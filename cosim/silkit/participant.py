@@ -93,10 +93,15 @@ class Participant:
 
     # -- the CAN controller -----------------------------------------------------------------
 
-    def open_can(self, network: str, dt: float, receive: bool = True) -> None:
+    def open_can(self, network: str, dt: float, tag: int, receive: bool = True) -> None:
         """The CAN controller on ``network``, whose frames are taken by ticks of ``dt``
-        seconds; frames received go to the inbox."""
+        seconds; frames received go to the inbox. ``tag`` marks the run's frames: the
+        participants of a run put it in each frame's acceptance field (a field of CAN XL's,
+        which SIL Kit carries with every frame and a classical controller ignores), since
+        SIL Kit's CAN events do not say who sent a frame; one without it came from a sender
+        not in the run, and is counted (``foreign``), never delivered."""
         self.network, self.dt, self.step_ns = network, dt, round(dt * 1e9)
+        self.tag, self.foreign = tag, 0
         self.can = capi.handle()
         self.lib.CanController_Create(C.byref(self.can), self.handle, b"CAN", self.network.encode())
         if receive:
@@ -106,12 +111,16 @@ class Participant:
                 self.can, None, handler, capi.RECEIVE, C.byref(C.c_uint64())
             )
         self._frame = capi.make(capi.CanFrame)
+        self._frame.af = tag
         self._payload = (C.c_uint8 * 64)()
         self._frame.data.data = C.cast(self._payload, C.POINTER(C.c_uint8))
 
     def _on_frame(self, _ctx, _controller, event) -> None:
         e = event.contents
         f = e.frame.contents
+        if f.af != self.tag:
+            self.foreign += 1
+            return
         tick = e.timestamp // self.step_ns
         if tick <= self.taken:
             self.late += 1  # SIL Kit's ordering says never; counted, never delivered

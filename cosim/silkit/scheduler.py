@@ -21,6 +21,7 @@ import contextlib
 import ctypes as C
 import json
 import os
+import random
 import subprocess
 import sys
 import time
@@ -115,10 +116,12 @@ class SilKitRun:
         self.part = Participant(self.lib, RUN, self.uri)
         self._controller(self.names)
         self.watch = Watch(self.lib, self.part, self.names)
-        plan = {**record, "participants": {g: list(n) for g, n in self.groups}}
+        self.tag = random.SystemRandom().getrandbits(32) | 1  # the run's frames (participant)
+        groups = {g: list(n) for g, n in self.groups}
+        plan = {**record, "participants": groups, "tag": self.tag}
         self.part.publisher(PLAN_TOPIC, history=1)(encode(plan))
         self.part.subscribe(REPORT_TOPIC, self._report)
-        self.part.open_can(network, dt)
+        self.part.open_can(network, dt, self.tag)
 
     def _controller(self, names: Sequence[str]) -> None:
         controller = capi.handle()
@@ -173,6 +176,7 @@ class SilKitRun:
         self.began = time.monotonic()
         part.wait(self._watch)
         self.pace = pace.summary(n_ticks)
+        self.foreign = {RUN: part.foreign, **{g: r["foreign"] for g, r in self.reports.items()}}
         if part.late:
             raise SimulationError(f"{part.late} frame(s) came after their tick was taken")
         return self.reports
