@@ -9,7 +9,7 @@ import time
 
 import pyarrow.parquet as pq
 import pytest
-from support import kill_during_run, rbs_cmd
+from support import kill_during_run, rbs_cmd, wait_for_node
 from test_backends import frames
 
 from cosim.bus import BusSpec
@@ -295,3 +295,28 @@ def test_frames_of_a_sender_not_in_the_run_are_counted_and_reach_no_node(silkit,
     counted = summary["silkit"]["foreign_frames"]
     assert set(counted) == {"rbs", "plant+driver", "ecus"}
     assert all(n > 0 for n in counted.values()), counted
+
+
+def test_a_second_run_on_the_same_registry_is_refused_and_the_first_goes_on(silkit, tmp_path):
+    reg = registry(silkit)
+    try:
+        args = ("--bus", "silkit", "--registry", reg.uri)
+        first = subprocess.Popen(
+            rbs_cmd("run", "profile1", "--duration", "60", *args, "--out", str(tmp_path / "a")),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        wait_for_node(first.pid, "all")
+        second = rbs("run", "profile1", *args, "--out", str(tmp_path / "b"), timeout=60)
+        _, err = first.communicate(timeout=120)
+    finally:
+        reg.close()
+    assert second.returncode == 2
+    assert second.stderr.strip().splitlines() == [
+        f"rbs run: error: participant 'rbs' cannot join the SIL Kit registry at {reg.uri}: a "
+        "participant of that name is already there (another run? leave --registry out for a "
+        "registry of this run's own, or stop the other)"
+    ]
+    assert first.returncode == 0, err
+    assert json.loads((tmp_path / "a" / "manifest.json").read_text())["complete"] is True

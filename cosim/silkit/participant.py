@@ -84,9 +84,14 @@ class Participant:
                 C.byref(self.handle), configuration(lib), name.encode(), registry.encode()
             )
         except SimulationError as exc:
+            why = _reason(exc)
+            if "already exists" in why:
+                why = (
+                    "a participant of that name is already there (another run? leave "
+                    "--registry out for a registry of this run's own, or stop the other)"
+                )
             raise SimulationError(
-                f"participant '{name}' cannot join the SIL Kit registry at {registry}: "
-                f"{_reason(exc)}"
+                f"participant '{name}' cannot join the SIL Kit registry at {registry}: {why}"
             ) from None
         self.can: capi.P | None = None
         self.lifecycle_service: capi.P | None = None
