@@ -21,7 +21,7 @@ from cosim.bus import BusSpec
 from cosim.channel import Lockstep
 from cosim.errors import ConfigError
 from cosim.follower import Follower
-from cosim.options import LIVE_BUSES
+from cosim.options import LIVE_BUSES, SILKIT
 
 DECIDE = 1.0  # s of frames without lockstep traffic after which a bus is taken as foreign
 
@@ -43,7 +43,7 @@ class Live:
         rejoin: bool = True,
     ):
         if args.bus not in LIVE_BUSES:
-            raise ConfigError(f"a running bus is {' or '.join(LIVE_BUSES)}, not {args.bus}")
+            raise ConfigError(f"a running bus is {', '.join(LIVE_BUSES)}, not {args.bus}")
         if args.timeout is not None and not args.timeout > 0:
             raise ConfigError(f"--timeout must be positive, got {args.timeout}")
         if not 1024 <= args.port <= 65533:
@@ -55,17 +55,26 @@ class Live:
         self.timeout = args.timeout
         self.rejoin = rejoin
         self.say = say or (lambda text: print(text, file=sys.stderr, flush=True))
-        self.lockstep = Lockstep(port=self.spec.port + 1)
-        known = [(c.frame_id, c.is_extended) for c in db.codecs]
-        own = self.spec.open() if args.bus == "socketcan" else None
-        self.follower = Follower(self.lockstep, own, known)
-        self.bus: can.BusABC | None = self.spec.open()
+        self.bus: can.BusABC | None = None
+        if args.bus == SILKIT:  # always on the run's clock: SIL Kit's virtual time
+            from cosim.silkit.follower import SilKitFollower
+
+            self.follower = SilKitFollower(args.registry, self.channel)
+            self.lockstep = self.follower.where
+        else:
+            self.lockstep = Lockstep(port=self.spec.port + 1)
+            known = [(c.frame_id, c.is_extended) for c in db.codecs]
+            own = self.spec.open() if args.bus == "socketcan" else None
+            self.follower = Follower(self.lockstep, own, known)
+            self.bus = self.spec.open()
         self.mode: str | None = None  # "run" (its clock) or "wall", once known
         self.undecodable = 0
         self.args_bus_udp = args.bus == "udp_multicast"
 
     def run(self, on_tick, on_frame, stop: Callable[[], bool] = lambda: False) -> None:
         where = f"{self.channel}" + (f" port {self.spec.port}" if self.args_bus_udp else "")
+        if self.bus is None:
+            where = f"network {self.channel}"
         wait = f" (up to {self.timeout:g} s)" if self.timeout else ""
         self.say(f"waiting for a run on {self.lockstep} or frames on {where}{wait}")
         heard = start = time.monotonic()
@@ -82,6 +91,8 @@ class Live:
                         heard = time.monotonic()
                     if self.follower.over:
                         return
+                elif self.bus is None:
+                    self.follower.hear(0.05)
                 else:
                     if self.mode is None or self.rejoin:
                         self.follower.hear(0.0)
@@ -118,7 +129,8 @@ class Live:
     def _decide(self, mode: str) -> None:
         if mode == "run":
             self.say(f"following the run on {self.lockstep}: on its own clock")
-            self.bus.shutdown()
+            if self.bus is not None:
+                self.bus.shutdown()
             self.bus = None
             self.follower.forget_bus()  # what the bus carried before the run is not of it
         else:

@@ -18,7 +18,7 @@ MULTI_PROCESS = ("udp_multicast", "socketcan")
 SILKIT = "silkit"
 BACKENDS = (*IN_PROCESS, *MULTI_PROCESS, SILKIT)
 #: The buses another process can join while a run is on them (`rbs dump`, `rbs monitor`).
-LIVE_BUSES = MULTI_PROCESS
+LIVE_BUSES = (*MULTI_PROCESS, SILKIT)
 #: The data port of a multi-process run where none is given (python-can's tools look here);
 #: its lockstep channel is on the port above it.
 DEFAULT_PORT = 43113
@@ -33,13 +33,21 @@ def add_live_bus_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--bus",
         default=from_env("RBS_BUS", "udp_multicast"),
-        help="the interface of the running bus: udp_multicast or socketcan "
+        help="the interface of the running bus: udp_multicast, socketcan or silkit "
         "(default: $RBS_BUS, else udp_multicast)",
+    )
+    p.add_argument(
+        "--registry",
+        metavar="silkit://HOST:PORT",
+        default=from_env("RBS_REGISTRY", "silkit://localhost:8500"),
+        help="on silkit, the run's SIL Kit registry (default: $RBS_REGISTRY, else "
+        "silkit://localhost:8500)",
     )
     p.add_argument(
         "--channel",
         default=from_env("RBS_CHANNEL"),
-        help="channel (default: $RBS_CHANNEL, else 239.74.163.2 or vcan0)",
+        help="channel (default: $RBS_CHANNEL, else 239.74.163.2, vcan0 or, on silkit, the "
+        "network CAN1)",
     )
     p.add_argument(
         "--port",

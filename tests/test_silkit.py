@@ -320,3 +320,52 @@ def test_a_second_run_on_the_same_registry_is_refused_and_the_first_goes_on(silk
     ]
     assert first.returncode == 0, err
     assert json.loads((tmp_path / "a" / "manifest.json").read_text())["complete"] is True
+
+
+def test_dump_monitor_and_python_can_follow_a_run_on_its_virtual_clock(silkit, tmp_path):
+    import can
+
+    reg = registry(silkit)
+    live = ("--bus", "silkit", "--registry", reg.uri)
+    tools = [
+        subprocess.Popen(
+            rbs_cmd(*command, *live, "--timeout", "60"),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for command in (("dump", "--log", str(tmp_path / "dump.blf")), ("monitor",))
+    ]
+    viewer = can.Bus(interface="silkit", channel="CAN1", registry=reg.uri)
+    try:
+        for tool in tools:  # both say they wait before the run starts
+            said = []
+            while not said or "waiting for a run" not in said[-1]:
+                said.append(tool.stderr.readline())
+                assert said[-1], said  # not the end of its output
+            assert "on the SIL Kit registry" in said[-1]
+        out = tmp_path / "run"
+        args = ("--duration", "20", "--fault", "F9:onset=10", "--trace", "--out", str(out))
+        done = rbs("run", "profile1", *live, *args)
+        assert done.returncode == 0, done.stderr
+        results = [tool.communicate(timeout=60) for tool in tools]
+        heard = []
+        while (frame := viewer.recv(0.5)) is not None:
+            heard.append(frame)
+    finally:
+        viewer.shutdown()
+        for tool in tools:
+            tool.kill()
+        reg.close()
+    assert all(tool.returncode == 0 for tool in tools), results
+    assert frames(out) == [  # the dump's trace is the run's own, stamped in virtual time
+        (m.timestamp, m.arbitration_id, bytes(m.data)) for m in can.BLFReader(tmp_path / "dump.blf")
+    ]
+    first = results[1][0].splitlines()[0].split()
+    assert first[2:4] == ["counter", "EngineParam_ECU"] and 10.0 <= float(first[0]) < 10.5
+
+    def stamped(items):  # python-can's view, stamped in SIL Kit's ns: to the microsecond
+        return sorted((round(t, 6), i, d) for t, i, d in items)
+
+    seen = [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in heard]
+    assert stamped(seen) == stamped(frames(out))  # every frame of the run, in virtual time

@@ -118,7 +118,7 @@ class SilKitRun:
         self.watch = Watch(self.lib, self.part, self.names)
         self.tag = random.SystemRandom().getrandbits(32) | 1  # the run's frames (participant)
         groups = {g: list(n) for g, n in self.groups}
-        plan = {**record, "participants": groups, "tag": self.tag}
+        plan = {**record, "participants": groups, "tag": self.tag, "dt": dt}
         self.part.publisher(PLAN_TOPIC, history=1)(encode(plan))
         self.part.subscribe(REPORT_TOPIC, self._report)
         self.part.open_can(network, dt, self.tag)

@@ -1,0 +1,184 @@
+"""Following a run on Vector SIL Kit from another process, on the run's own clock
+(``rbs dump --bus silkit``, ``rbs monitor --bus silkit``), and SIL Kit's CAN network as a
+python-can interface.
+
+A follower is a participant of its own that only listens: no lifecycle, no time
+synchronisation, so it may join at any time and the run goes on as without it (tested). It
+takes the run's plan from ``rbs/plan`` (its tick, its tag), then every frame of the run with
+the virtual time of the step it was sent in. Its frames come from every participant on a
+connection of each one's, in each one's order, so a tick is given once frames of a tick
+`LAG` ticks later have come (the run then is past it), or once the run has stopped; a frame
+of a tick already given is counted (``lost``), never given. Frames without the run's tag
+(a sender not in the run) come as foreign, with the tick heard newest.
+"""
+
+from __future__ import annotations
+
+import ctypes as C
+import os
+import threading
+import time
+from collections import deque
+from typing import Any
+
+import can
+
+from cosim.frames import canonical, make_frame
+from cosim.silkit import capi
+from cosim.silkit.install import need
+from cosim.silkit.participant import PLAN_TOPIC, Participant
+from cosim.silkit.scheduler import decode
+
+LAG = 2  # ticks a follower waits before it gives a tick
+GRACE = 0.2  # s after the run's stop for its last frames
+
+
+class SilKitFollower:
+    """A passive reader of the run on the SIL Kit registry ``registry``, network
+    ``network``; the interface of `cosim.follower.Follower`."""
+
+    def __init__(self, registry: str, network: str, name: str | None = None):
+        self.lib = capi.load(need().library)
+        self.part = Participant(self.lib, name or f"rbs-follower-{os.getpid()}", registry)
+        self.where = f"the SIL Kit registry {registry}"
+        self.network = network
+        self._plans: deque[bytes] = deque()
+        self.part.subscribe(PLAN_TOPIC, self._plans.append)
+        self._frames: deque[tuple[int, bool, can.Message]] = deque()  # (tick, ours, frame)
+        self._stopped: float | None = None
+        self._watch_system()
+        self.run: int | None = None  # the run's tag, once its plan came
+        self.ticks: dict[int, list] = {}
+        self.foreign: list[can.Message] = []
+        self.next: int | None = None
+        self.newest = -1
+        self.lost = 0
+        self.heard: float | None = None
+
+    def _watch_system(self) -> None:
+        monitor = capi.handle()
+        self.lib.SystemMonitor_Create(C.byref(monitor), self.part.handle)
+
+        def state(_ctx, _monitor, value: int) -> None:
+            if value >= capi.STOPPED - 10 and self.run is not None and self._stopped is None:
+                self._stopped = time.monotonic()
+
+        handler = capi.SystemStateHandler(state)
+        self.part._keep.append(handler)
+        self.lib.SystemMonitor_AddSystemStateHandler(monitor, None, handler, C.byref(C.c_uint64()))
+
+    def _join(self) -> None:
+        record = decode(self._plans[-1])
+        self.dt, tag = record["dt"], record["tag"]
+        step = round(self.dt * 1e9)
+
+        def on_frame(_ctx, _controller, event) -> None:
+            e = event.contents
+            f = e.frame.contents
+            data = C.string_at(f.data.data, f.data.size) if f.data.size else b""
+            tick = e.timestamp // step
+            frame = make_frame(tick * self.dt, f.id, bool(f.flags & capi.FLAG_IDE), data)
+            self._frames.append((tick, f.af == tag, frame))
+
+        self.part.network, self.part.dt, self.part.step_ns = self.network, self.dt, step
+        self.part.can = capi.handle()
+        self.lib.CanController_Create(
+            C.byref(self.part.can), self.part.handle, b"CAN", self.network.encode()
+        )
+        handler = capi.CanFrameHandler(on_frame)
+        self.part._keep.append(handler)
+        self.lib.CanController_AddFrameHandler(
+            self.part.can, None, handler, capi.RECEIVE, C.byref(C.c_uint64())
+        )
+        self.lib.CanController_Start(self.part.can)
+        self.run = tag
+
+    def hear(self, timeout: float) -> None:
+        """Takes in what came, waiting ``timeout`` seconds first if nothing has."""
+        if not self._frames and timeout > 0:
+            time.sleep(timeout)
+        if self.run is None and self._plans:
+            self._join()
+        while self._frames:
+            tick, ours, frame = self._frames.popleft()
+            self.heard = time.monotonic()
+            if not ours:
+                self.foreign.append(frame)
+            elif self.next is not None and tick < self.next:
+                self.lost += 1
+            else:
+                self.ticks.setdefault(tick, []).append(frame)
+                self.newest = max(self.newest, tick)
+
+    @property
+    def ended(self) -> bool:
+        return self._stopped is not None and time.monotonic() - self._stopped > GRACE
+
+    def poll(self, timeout: float) -> list[tuple[int, list[can.Message], list]]:
+        """(tick, the frames sent in it, foreign frames heard meanwhile) of the ticks the run
+        is past, in order."""
+        self.hear(timeout)
+        last = self.newest if self.ended else self.newest - LAG
+        out = []
+        for k in sorted(t for t in self.ticks if t <= last):  # a tick with no frame: none
+            self.next = k + 1
+            foreign, self.foreign = self.foreign, []
+            out.append((k, canonical(self.ticks.pop(k)), foreign))
+        return out
+
+    @property
+    def over(self) -> bool:
+        return self.ended and not self.ticks
+
+    def forget_bus(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.part.close()
+
+
+class SilKitBus(can.BusABC):
+    """SIL Kit's CAN network ``channel`` (``CAN1``) on the registry ``registry`` as a
+    python-can bus: every frame on it as it comes, stamped with its sender's virtual time;
+    ``send`` puts frames on it (no time synchronisation: stamped by SIL Kit as it will).
+    ``python -m can.viewer -i silkit -c CAN1`` (registry: ``silkit://localhost:8500``, or
+    ``$RBS_REGISTRY``)."""
+
+    def __init__(self, channel: Any = "CAN1", registry: str | None = None, **kwargs: Any):
+        registry = registry or os.environ.get("RBS_REGISTRY") or "silkit://localhost:8500"
+        self.channel_info = f"silkit {channel} on {registry}"
+        self.lib = capi.load(need().library)
+        self.part = Participant(self.lib, kwargs.pop("name", f"python-can-{os.getpid()}"), registry)
+        self.part.open_can(str(channel), 1e-9, tag=0, receive=False)
+        self._queue: deque[can.Message] = deque()
+        self._came = threading.Event()
+
+        def on_frame(_ctx, _controller, event) -> None:
+            e = event.contents
+            f = e.frame.contents
+            data = C.string_at(f.data.data, f.data.size) if f.data.size else b""
+            ext = bool(f.flags & capi.FLAG_IDE)
+            self._queue.append(make_frame(e.timestamp / 1e9, f.id, ext, data))
+            self._came.set()
+
+        self._handler = capi.CanFrameHandler(on_frame)
+        self.lib.CanController_AddFrameHandler(
+            self.part.can, None, self._handler, capi.RECEIVE, C.byref(C.c_uint64())
+        )
+        self.lib.CanController_Start(self.part.can)
+        super().__init__(channel=channel, **kwargs)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.part.send([msg])
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if not self._queue:
+            self._came.clear()
+            if not self._queue:
+                self._came.wait(timeout)
+        return (self._queue.popleft() if self._queue else None), False
+
+    def shutdown(self) -> None:
+        if not self._is_shutdown:
+            self.part.close()
+        super().shutdown()
