@@ -181,9 +181,12 @@ def random_pairs(n: int, seed: int = 0, second_onset: float = 400.0) -> list[str
 # -- one case: what a worker does ------------------------------------------------------------
 
 
-def run_case(out: Path, index: int, case: Case, noise_copies: int, trace: bool) -> dict:
-    """Runs one case into its run folder, writes its rows of the data set and marks it done.
-    Returns its record; raises on failure (the caller names the case)."""
+def run_case(
+    out: Path, index: int, case: Case, noise_copies: int, trace: bool, bus: str = "rbs_local"
+) -> dict:
+    """Runs one case into its run folder, writes its rows of the data set and marks it done:
+    in this process on the ideal bus, or with ``bus`` "silkit" as a run on Vector SIL Kit
+    (the same bits). Returns its record; raises on failure (the caller names the case)."""
     scenario = case.scenario()
     ref = reference(scenario)
     db = load_file(scenario.dbc)
@@ -194,7 +197,7 @@ def run_case(out: Path, index: int, case: Case, noise_copies: int, trace: bool) 
     result = run(
         scenario,
         records.run_folder(out, case.name),
-        BusSpec(bitrate=None),
+        BusSpec(bus, bitrate=None),
         trace=trace,
         observers=[monitor],
     )
@@ -213,11 +216,13 @@ def run_case(out: Path, index: int, case: Case, noise_copies: int, trace: bool) 
     return record
 
 
-def _safe(out: Path, index: int, case: Case, copies: int, trace: bool) -> tuple[int, dict | str]:
+def _safe(
+    out: Path, index: int, case: Case, copies: int, trace: bool, bus: str = "rbs_local"
+) -> tuple[int, dict | str]:
     """A case run in a worker: its record, or what went wrong in one line (the traceback
     goes to the case's log in the data set)."""
     try:
-        return index, run_case(out, index, case, copies, trace)
+        return index, run_case(out, index, case, copies, trace, bus)
     except Exception as exc:
         log = records.write_log(out, case.name, traceback.format_exc())
         return index, f"{type(exc).__name__}: {exc} (the traceback: {log})".replace("\n", " ")
@@ -238,9 +243,11 @@ def run_matrix(
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     report: Callable[[str], None] = print,
+    bus: str = "rbs_local",
 ) -> dict:
     """Runs every case of ``p`` not yet done into ``out``, on a local process pool of
-    ``workers`` or on the Dask cluster at ``scheduler``; returns the data set's record."""
+    ``workers`` or on the Dask cluster at ``scheduler``, each case in its worker or on
+    ``bus`` "silkit" (`run_case`); returns the data set's record."""
     out.mkdir(parents=True, exist_ok=True)
     record = dataset.read_record(out)
     if record is not None and record.get("plan") != p.key():
@@ -262,7 +269,7 @@ def run_matrix(
             report(f"resuming: {skipped} of {len(p.cases)} cases already done")
         failed: list[str] = []
         done = skipped
-        tasks = [(out, i, c, p.noise_copies, p.trace) for i, c in todo]
+        tasks = [(out, i, c, p.noise_copies, p.trace, bus) for i, c in todo]
         for index, summary in submit.each(_safe, tasks):
             done += 1
             if isinstance(summary, str):

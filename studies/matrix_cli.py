@@ -90,6 +90,14 @@ def add_matrix_arguments(p: argparse.ArgumentParser) -> None:
         "(the data set folder must be shared by its workers)",
     )
     p.add_argument("--trace", action="store_true", help="also write every run's bus traces")
+    p.add_argument(
+        "--bus",
+        choices=("rbs_local", "silkit"),
+        default="rbs_local",
+        help="where each case runs: in its worker's process on the ideal bus (rbs_local, the "
+        "default), or on Vector SIL Kit, each case a run of its own registry and participant "
+        "processes (the same data set, bit for bit; `rbs silkit install` first)",
+    )
 
 
 def _fault_arguments(p: argparse.ArgumentParser) -> None:
@@ -135,6 +143,10 @@ def run_matrix_command(args: argparse.Namespace) -> int:
         args.trace,
     )
     workers = worker_count(args.workers)
+    if args.bus == "silkit":  # before the first case: one line if there is none
+        from cosim.silkit.install import need
+
+        need()
     where = args.scheduler or f"{workers} local worker(s)"
     kept = fixed_onsets(faults) if args.onset is not None else []
     note = f"; {', '.join(kept)} kept at onset 0 (fixed at the start)" if kept else ""
@@ -152,7 +164,13 @@ def run_matrix_command(args: argparse.Namespace) -> int:
 
     try:
         record = run_matrix(
-            args.out, p, workers, args.scheduler, progress, report=lambda text: tqdm.write(text)
+            args.out,
+            p,
+            workers,
+            args.scheduler,
+            progress,
+            report=lambda text: tqdm.write(text),
+            bus=args.bus,
         )
     finally:
         bar.close()

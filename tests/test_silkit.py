@@ -369,3 +369,20 @@ def test_dump_monitor_and_python_can_follow_a_run_on_its_virtual_clock(silkit, t
 
     seen = [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in heard]
     assert stamped(seen) == stamped(frames(out))  # every frame of the run, in virtual time
+
+
+def test_the_matrix_on_silkit_makes_the_same_data_set(silkit, tmp_path):
+    import numpy as np
+
+    from studies.dataset import load_dataset
+    from studies.matrix import plan, run_matrix
+
+    p = plan(["profile1"], ["F9:onset=5", "F2:onset=5"], noise_copies=2, duration=10.0)
+    for bus in ("rbs_local", "silkit"):  # two cases at once on SIL Kit: two runs side by side
+        record = run_matrix(tmp_path / bus, p, workers=2, report=lambda _: None, bus=bus)
+        assert record["complete"], record
+    a, b = load_dataset(tmp_path / "rbs_local"), load_dataset(tmp_path / "silkit")
+    for name in ("X", "rates", "counters", "label"):
+        assert np.array_equal(np.asarray(getattr(a, name)), np.asarray(getattr(b, name))), name
+    manifest = json.loads(next((tmp_path / "silkit").rglob("manifest.json")).read_text())
+    assert manifest["backend"] == "silkit"
