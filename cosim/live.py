@@ -59,7 +59,8 @@ class Live:
         if args.bus == SILKIT:  # always on the run's clock: SIL Kit's virtual time
             from cosim.silkit.follower import SilKitFollower
 
-            self.follower = SilKitFollower(args.registry, self.channel)
+            wait = args.timeout if args.timeout is not None else 120.0  # for the registry
+            self.follower = SilKitFollower(args.registry, self.channel, wait=wait)
             self.lockstep = self.follower.where
         else:
             self.lockstep = Lockstep(port=self.spec.port + 1)

@@ -95,10 +95,11 @@ def _silkit_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--participants",
         metavar="GROUPS",
+        default=from_env("RBS_PARTICIPANTS"),
         help="which nodes share a participant (one process): groups separated by commas, each "
         "nodes joined by + (plant+driver), ecus (the six ECUs) or all; each: one participant a "
-        "node; a node no group names is one of its own (default: all, the fastest; "
-        "benchmarks/closed_loop.py reports each grouping's cost)",
+        "node; a node no group names is one of its own (default: $RBS_PARTICIPANTS, else all, "
+        "the fastest; benchmarks/closed_loop.py reports each grouping's cost)",
     )
 
 

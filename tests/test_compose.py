@@ -30,6 +30,7 @@ pytestmark = pytest.mark.slow  # each runs the testbed
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "docker" / "compose.yaml"
 VCAN = ROOT / "docker" / "compose.vcan.yaml"
+SILKIT = ROOT / "docker" / "compose.silkit.yaml"
 SERVICES = {"scheduler", *NODES, "monitor", "logger"}
 ONSET = 10.0
 #: The run's settings, as a user puts them in docker/.env (the rest keep the file's defaults).
@@ -37,7 +38,11 @@ SETTINGS = {"RBS_DURATION": "30", "RBS_FAULTS": f"F9:onset={ONSET:g}", "RBS_REAL
 
 
 @pytest.mark.skipif(compose_tool() is None, reason="no docker-compose or docker compose here")
-@pytest.mark.parametrize("files", [[COMPOSE], [COMPOSE, VCAN]], ids=["udp_multicast", "vcan"])
+@pytest.mark.parametrize(
+    "files",
+    [[COMPOSE], [COMPOSE, VCAN], [COMPOSE, SILKIT]],
+    ids=["udp_multicast", "vcan", "silkit"],
+)
 def test_compose_files_validate(files):
     args = [a for f in files for a in ("-f", str(f))]
     out = subprocess.run(
@@ -45,8 +50,13 @@ def test_compose_files_validate(files):
     )
     assert out.returncode == 0, out.stderr
     services = yaml.safe_load(out.stdout)["services"]
-    extra = {"vcan"} if VCAN in files else set()
+    extra = {"vcan"} if VCAN in files else {"registry"} if SILKIT in files else set()
     assert set(services) == SERVICES | extra
+    if SILKIT in files:  # every other service on the registry's SIL Kit bus
+        for name in SERVICES:
+            env = services[name]["environment"]
+            assert env["RBS_BUS"] == "silkit" and env["RBS_REGISTRY"] == "silkit://registry:8500"
+            assert "registry" in services[name]["depends_on"]
     if VCAN in files:  # only the service that creates vcan0 may configure the network
         granted = {name for name, s in services.items() if s.get("cap_add")}
         assert granted == {"vcan"} and services["vcan"]["cap_add"] == ["NET_ADMIN"]

@@ -26,6 +26,7 @@ pytestmark = pytest.mark.docker
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "docker" / "compose.yaml"
 VCAN = ROOT / "docker" / "compose.vcan.yaml"
+SILKIT = ROOT / "docker" / "compose.silkit.yaml"
 IMAGE = yaml.safe_load(COMPOSE.read_text())["services"]["scheduler"]["image"]
 ONSET = 10.0
 SETTINGS = {"RBS_DURATION": "30", "RBS_FAULTS": f"F9:onset={ONSET:g}"}  # real time: the default
@@ -320,3 +321,38 @@ def test_the_vcan_service_says_in_one_line_why_it_cannot_make_vcan0_here(built, 
         compose.down()
     assert done.returncode == 1
     assert "setup-vcan: cannot create vcan0: load the module on the host first" in done.stderr
+
+
+@pytest.fixture(scope="module")
+def silkit_run(built, tmp_path_factory):
+    """``docker compose -f docker/compose.yaml -f docker/compose.silkit.yaml up``: a registry
+    container and one participant a container, with SETTINGS; every container to its end
+    (the registry's once the run's participants have left)."""
+    compose = Compose(tmp_path_factory.mktemp("silkit"), SETTINGS, files=(COMPOSE, SILKIT))
+    try:
+        up = compose("up", "--no-build", check=False)
+        assert up.returncode == 0, up.stdout[-3000:] + up.stderr[-3000:]
+        yield compose
+    finally:
+        compose.down()
+
+
+def test_the_silkit_variant_gives_the_run_of_one_process(silkit_run, reference):
+    folder = silkit_run.runs / "profile1"
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["complete"] is True and manifest["backend"] == "silkit"
+    assert pq.read_table(folder / "signals.parquet").equals(
+        pq.read_table(reference / "signals.parquet")
+    )
+    assert (folder / "truth.parquet").exists()  # written by the plant's own container
+    lines = silkit_run.logs("monitor")  # a listener on SIL Kit, on the run's clock
+    alarms = [line.split() for line in lines if line.split()[1:2] == ["s"]]
+    assert alarms and float(alarms[0][0]) > ONSET and alarms[0][3] == "EngineParam_ECU", lines
+    logged = [
+        (m.timestamp, m.arbitration_id, bytes(m.data))
+        for m in can.BLFReader(silkit_run.runs / "bus.blf")
+    ]
+    assert logged == [
+        (m.timestamp, m.arbitration_id, bytes(m.data))
+        for m in can.BLFReader(reference / "trace.blf")
+    ]

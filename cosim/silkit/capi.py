@@ -203,6 +203,7 @@ _FUNCTIONS = {
     "SilKit_Vendor_Vector_SilKitRegistry_Create": [_out, P],
     "SilKit_Vendor_Vector_SilKitRegistry_StartListening": [P, C.c_char_p, C.POINTER(C.c_char_p)],
     "SilKit_Vendor_Vector_SilKitRegistry_Destroy": [P],
+    "SilKit_Vendor_Vector_SilKitRegistry_SetAllDisconnectedHandler": [P, P, RegistryHandler],
 }
 
 

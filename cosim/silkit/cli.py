@@ -31,6 +31,12 @@ def add_silkit_command(sub: argparse._SubParsersAction) -> None:
         help="registry and monitor: where the registry listens (default: "
         "silkit://localhost:8500, SIL Kit's own)",
     )
+    p.add_argument(
+        "--once",
+        action="store_true",
+        help="registry: end once every participant that came has left (a run's own registry, "
+        "as in docker/compose.silkit.yaml)",
+    )
     p.set_defaults(func=_silkit)
 
 
@@ -53,10 +59,15 @@ def _silkit(args: argparse.Namespace) -> int:
     from cosim.silkit.capi import load
     from cosim.silkit.participant import Registry
 
+    ending = {signal.SIGINT, signal.SIGTERM}
+    signal.pthread_sigmask(signal.SIG_BLOCK, ending)  # for sigwait, PID 1 of a container too
     registry = Registry(load(kit.library), args.registry)
-    print(f"SIL Kit registry on {registry.uri} (Ctrl-C ends it)", flush=True)
+    until = "the run's participants have all left, or Ctrl-C" if args.once else "Ctrl-C"
+    print(f"SIL Kit registry on {registry.uri} (until {until})", flush=True)
     try:
-        signal.sigwait({signal.SIGINT, signal.SIGTERM})
+        while signal.sigtimedwait(ending, 0.2) is None:
+            if args.once and registry.idle.is_set():
+                break
     finally:
         registry.close()
     print("registry stopped", file=sys.stderr)

@@ -26,7 +26,7 @@ import can
 from cosim.frames import canonical, make_frame
 from cosim.silkit import capi
 from cosim.silkit.install import need
-from cosim.silkit.participant import PLAN_TOPIC, Participant
+from cosim.silkit.participant import PLAN_TOPIC, Participant, join
 from cosim.silkit.scheduler import decode
 
 LAG = 2  # ticks a follower waits before it gives a tick
@@ -37,9 +37,9 @@ class SilKitFollower:
     """A passive reader of the run on the SIL Kit registry ``registry``, network
     ``network``; the interface of `cosim.follower.Follower`."""
 
-    def __init__(self, registry: str, network: str, name: str | None = None):
+    def __init__(self, registry: str, network: str, name: str | None = None, wait: float = 120):
         self.lib = capi.load(need().library)
-        self.part = Participant(self.lib, name or f"rbs-follower-{os.getpid()}", registry)
+        self.part = join(self.lib, name or f"rbs-follower-{os.getpid()}", registry, wait)
         self.where = f"the SIL Kit registry {registry}"
         self.network = network
         self._plans: deque[bytes] = deque()

@@ -24,7 +24,7 @@ from cosim.node_process import Outbox, Part
 from cosim.runtime import NodeRuntime
 from cosim.silkit import capi
 from cosim.silkit.install import need
-from cosim.silkit.participant import PLAN_TOPIC, REPORT_TOPIC, Participant
+from cosim.silkit.participant import PLAN_TOPIC, REPORT_TOPIC, Participant, join
 from cosim.silkit.scheduler import RUN, decode, encode
 
 STOPPING = 70  # SilKit_ParticipantState_Stopping
@@ -39,7 +39,7 @@ def serve(
 ) -> None:
     """Runs the nodes of participant ``group`` in the run on ``registry``, until it ends."""
     lib = capi.load(need().library)
-    part = Participant(lib, group, registry)
+    part = join(lib, group, registry, wait)
     try:
         record = _plan(part, wait, quiet)
         nodes = record.get("participants", {}).get(group)

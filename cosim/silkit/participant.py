@@ -284,6 +284,19 @@ class Participant:
             self.handle = capi.handle()
 
 
+def join(lib: capi.Library, name: str, registry: str, wait: float) -> Participant:
+    """``name`` on the registry at ``registry``, waiting up to ``wait`` seconds for the
+    registry to come (a container started beside it may be up first)."""
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            return Participant(lib, name, registry)
+        except SimulationError as exc:
+            if "Failed to connect" not in str(exc) or time.monotonic() > deadline:
+                raise
+        time.sleep(0.5)
+
+
 def _reason(exc: SimulationError) -> str:
     text = str(exc)
     text = text.split(": ", 1)[1] if ": " in text else text
@@ -309,6 +322,9 @@ class Registry:
                 f"cannot start a SIL Kit registry on {listen}: {_reason(exc)}"
             ) from None
         self.uri = out.value.decode()
+        self.idle = threading.Event()  # every participant that came has left
+        self._handler = capi.RegistryHandler(lambda _ctx, _registry: self.idle.set())
+        lib.Vendor_Vector_SilKitRegistry_SetAllDisconnectedHandler(self.handle, None, self._handler)
 
     def close(self) -> None:
         if self.handle:
