@@ -14,9 +14,9 @@ import can
 from cosim.codec import Database
 from cosim.frames import canonical
 from cosim.node import Node, NodeContext
-from cosim.node_process import Outbox
 from cosim.runfolder import RunFolder
 from cosim.runtime import NodeRuntime
+from cosim.transports.lockstep.node_process import Outbox
 
 
 def tick_of(timestamp: float, dt: float) -> int:

@@ -1,7 +1,8 @@
 """Joining a running bus from another process (``rbs dump``, ``rbs monitor``): what such a
 tool hears (its command-line options are `cosim.options.add_live_bus_arguments`).
 
-On a multi-process run a tool follows the run's lockstep channel (`cosim.follower`): every
+On a multi-process run a tool follows the run's lockstep channel
+(`cosim.transports.lockstep.follower`; on SIL Kit `cosim.transports.silkit.follower`): every
 frame comes with the tick it was sent in, so the tool runs on the run's own clock, however
 late the run is against the wall clock. A bus with no lockstep (a real vehicle's, a replay,
 another tool's frames) gives only frames as they come, stamped by the wall clock: then the
@@ -18,10 +19,10 @@ from collections.abc import Callable
 import can
 
 from cosim.bus import BusSpec
-from cosim.channel import Lockstep
 from cosim.errors import ConfigError
-from cosim.follower import Follower
 from cosim.options import LIVE_BUSES, SILKIT
+from cosim.transports.lockstep.channel import Lockstep
+from cosim.transports.lockstep.follower import Follower
 
 DECIDE = 1.0  # s of frames without lockstep traffic after which a bus is taken as foreign
 
@@ -57,7 +58,7 @@ class Live:
         self.say = say or (lambda text: print(text, file=sys.stderr, flush=True))
         self.bus: can.BusABC | None = None
         if args.bus == SILKIT:  # always on the run's clock: SIL Kit's virtual time
-            from cosim.silkit.follower import SilKitFollower
+            from cosim.transports.silkit.follower import SilKitFollower
 
             wait = args.timeout if args.timeout is not None else 120.0  # for the registry
             self.follower = SilKitFollower(args.registry, self.channel, wait=wait)

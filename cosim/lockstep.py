@@ -4,8 +4,7 @@ At tick k every node first takes in all frames sent in tick k-1 (receive phase),
 and sends its own (transmit phase). A value crosses one hop per tick, as on a periodic bus,
 and nothing depends on the order in which nodes are called: received frames are put in a
 canonical order (by frame ID, stable, so one sender's frames keep their order) before any
-node sees them. The multi-process lockstep (`cosim.peer`, `cosim.scheduler`) keeps the same
-contract.
+node sees them. The multi-process buses (`cosim.transports`) keep the same contract.
 
 On a timed bus (`cosim.timedbus`) the frames of tick k are serialised on the wire after its
 transmit phase; those whose EOF passes before tick k+1 arrive as above, and a frame that

@@ -23,21 +23,21 @@ from typing import Any
 import numpy as np
 
 from cosim.bus import DEFAULT_PORT, MULTI_PROCESS, SILKIT, BusSpec
-from cosim.carriers import Inline, OnBus
-from cosim.channel import Lockstep
 from cosim.codec import Database
 from cosim.errors import ConfigError
 from cosim.frames import rx_filters
 from cosim.lockstep import run_in_process
-from cosim.mirror import Mirror
 from cosim.node import Hook, Node, NodeContext
-from cosim.node_process import Outbox
 from cosim.recorder import Recorder
 from cosim.runfolder import RunFolder
 from cosim.runtime import NodeRuntime
-from cosim.scheduler import STARTUP, Scheduler
 from cosim.timedbus import TimedBus
 from cosim.traces import TraceFile, formats
+from cosim.transports.lockstep.carriers import Inline, OnBus
+from cosim.transports.lockstep.channel import Lockstep
+from cosim.transports.lockstep.mirror import Mirror
+from cosim.transports.lockstep.node_process import Outbox
+from cosim.transports.lockstep.scheduler import STARTUP, Scheduler
 
 SIGNALS = "signals.parquet"
 
@@ -194,8 +194,8 @@ def _run_processes(
 
 def _run_silkit(db, nodes, local, ctx, n_ticks, bus, o) -> dict:
     """One SIL Kit participant per group of nodes, the logger and the observers in the
-    run's own (`cosim.silkit.scheduler`)."""
-    from cosim.silkit.scheduler import SilKitRun
+    run's own (`cosim.transports.silkit.scheduler`)."""
+    from cosim.transports.silkit.scheduler import SilKitRun
 
     if ctx.folder is None:
         raise ConfigError("a run on silkit needs a run folder")

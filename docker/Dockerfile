@@ -26,10 +26,10 @@ COPY scenarios scenarios
 COPY studies studies
 # The README's install on a bare machine, as written there: install, then a one-second
 # check run that builds the plant FMU from its C sources and learns the bus monitor's
-# thresholds, both into the cache copied below; and Vector SIL Kit into the same cache, for
-# docker/compose.silkit.yaml.
-RUN python3 -m venv .venv && .venv/bin/pip install . && .venv/bin/rbs run --duration 1 --monitor \
-    && .venv/bin/rbs silkit install
+# thresholds, both into the cache copied below.
+RUN python3 -m venv .venv && .venv/bin/pip install . && .venv/bin/rbs run --duration 1 --monitor
+# Vector SIL Kit into the same cache, for docker/compose.silkit.yaml
+RUN .venv/bin/rbs silkit install
 
 # -- run: the venv and the cache, no compiler ------------------------------------------------
 FROM ${PYTHON}

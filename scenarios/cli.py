@@ -184,8 +184,8 @@ def add_node_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _node(args: argparse.Namespace) -> int:
-    from cosim.channel import Lockstep
-    from cosim.node_process import die_with_parent
+    from cosim.transports.lockstep.channel import Lockstep
+    from cosim.transports.lockstep.node_process import die_with_parent
     from scenarios.run import serve_node
 
     if args.parent is not None:

@@ -17,15 +17,15 @@ from dataclasses import replace
 from pathlib import Path
 
 from cosim.bus import MULTI_PROCESS, SILKIT, BusSpec
-from cosim.carriers import Inline, OnBus
-from cosim.channel import Lockstep
 from cosim.errors import ConfigError
 from cosim.frames import rx_filters
 from cosim.node import Node, NodeContext
-from cosim.node_process import Part, serve
 from cosim.run import RunOptions, RunResult, execute
 from cosim.runfolder import RunFolder
-from cosim.scheduler import STARTUP
+from cosim.transports.lockstep.carriers import Inline, OnBus
+from cosim.transports.lockstep.channel import Lockstep
+from cosim.transports.lockstep.node_process import Part, serve
+from cosim.transports.lockstep.scheduler import STARTUP
 from scenarios.plan import RunPlan, build, from_record
 from scenarios.scenario import Scenario
 
@@ -185,7 +185,7 @@ def serve_node(name: str, index: int, where: Lockstep, run: int = 0, wait: float
 def serve_group(group: str, registry: str, wait: float = 120.0, quiet: bool = False) -> None:
     """The body of a SIL Kit participant process: the nodes of ``group``, until the run
     ends."""
-    from cosim.silkit.member import serve as serve_silkit
+    from cosim.transports.silkit.member import serve as serve_silkit
 
     serve_silkit(group, registry, lambda record, name: prepare(name, 0)(record), wait, quiet)
 

@@ -9,7 +9,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 
 from cosim.errors import ConfigError
-from cosim.node_process import die_with_parent
+from cosim.transports.lockstep.node_process import die_with_parent
 
 
 class Executor:

@@ -144,7 +144,7 @@ def run_matrix_command(args: argparse.Namespace) -> int:
     )
     workers = worker_count(args.workers)
     if args.bus == "silkit":  # before the first case: one line if there is none
-        from cosim.silkit.install import need
+        from cosim.transports.silkit.install import need
 
         need()
     where = args.scheduler or f"{workers} local worker(s)"

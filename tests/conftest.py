@@ -39,7 +39,7 @@ def fmu():
 def silkit():
     """Vector SIL Kit, fetched into the cache the first time (`rbs silkit install`)."""
     from cosim.errors import RbsError
-    from cosim.silkit import install
+    from cosim.transports.silkit import install
 
     try:
         return install.find() or install.install(report=lambda text: None)

@@ -1,17 +1,17 @@
-"""The frames of a run on a CAN bus of their own (`cosim.carriers.OnBus`, SocketCAN's path),
-on python-can's virtual bus: what a participant and a follower make of the frames the
-TICKs announce, of frames ahead of them, of strays and of foreign IDs. The same on a real
-vcan0: tests/test_vcan.py."""
+"""The frames of a run on a CAN bus of their own (`OnBus` of
+`cosim.transports.lockstep.carriers`, SocketCAN's path), on python-can's virtual bus: what a
+participant and a follower make of the frames the TICKs announce, of frames ahead of them,
+of strays and of foreign IDs. The same on a real vcan0: tests/test_vcan.py."""
 
 import itertools
 
 import can
 import pytest
 
-from cosim import carriers
-from cosim.carriers import OnBus
 from cosim.errors import SimulationError
-from cosim.wire import make_frame
+from cosim.transports.lockstep import carriers
+from cosim.transports.lockstep.carriers import OnBus
+from cosim.transports.lockstep.wire import make_frame
 
 KNOWN = [(0x10, False), (0x20, False)]
 channels = itertools.count()

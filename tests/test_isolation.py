@@ -19,7 +19,7 @@ from can.interfaces.udp_multicast.utils import pack_message
 from support import rbs_cmd
 
 from cosim.bus import BusSpec
-from cosim.channel import GROUP
+from cosim.transports.lockstep.channel import GROUP
 from scenarios.run import free_port, run
 from scenarios.scenario import load_scenario
 
@@ -222,10 +222,10 @@ def test_a_node_still_starting_up_is_ended_outright_not_interrupted(tmp_path):
     # a node process that has not said HELLO may still be in its start-up, where SIGTERM
     # would interrupt it aloud ("rbs node: interrupted") on the run's stderr: the scheduler
     # kills it outright; it has written nothing yet
-    from cosim.carriers import Inline
-    from cosim.channel import Lockstep
     from cosim.errors import SimulationError
-    from cosim.scheduler import Scheduler
+    from cosim.transports.lockstep.carriers import Inline
+    from cosim.transports.lockstep.channel import Lockstep
+    from cosim.transports.lockstep.scheduler import Scheduler
 
     said = tmp_path / "said"
     child = (

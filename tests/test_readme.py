@@ -40,5 +40,9 @@ def test_the_image_installs_the_project_with_the_readme_command():
 def test_the_readme_names_the_compose_files_that_exist():
     text = (ROOT / "README.md").read_text()
     named = set(re.findall(r"-f (docker/\S+\.yaml)", text))
-    assert named == {"docker/compose.yaml", "docker/compose.vcan.yaml"}
+    assert named == {
+        "docker/compose.yaml",
+        "docker/compose.vcan.yaml",
+        "docker/compose.silkit.yaml",
+    }
     assert all((ROOT / name).exists() for name in named)

@@ -62,8 +62,8 @@ def test_one_participant_a_node_with_a_fault_gives_the_same_bits(silkit, tmp_pat
 
 
 def registry(silkit):
-    from cosim.silkit.capi import load
-    from cosim.silkit.participant import Registry
+    from cosim.transports.silkit.capi import load
+    from cosim.transports.silkit.participant import Registry
 
     return Registry(load(silkit.library))
 
@@ -263,8 +263,8 @@ def test_frames_of_a_sender_not_in_the_run_are_counted_and_reach_no_node(silkit,
 
     import can
 
-    from cosim.silkit.capi import load
-    from cosim.silkit.participant import Participant
+    from cosim.transports.silkit.capi import load
+    from cosim.transports.silkit.participant import Participant
 
     reg = registry(silkit)
     lib = load(silkit.library)

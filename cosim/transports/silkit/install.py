@@ -3,7 +3,7 @@
 SIL Kit comes as a library with a C API (``libSilKit.so``) and three programs
 (``sil-kit-registry``, ``sil-kit-system-controller``, ``sil-kit-monitor``). The project takes
 them, as they are, from PyPI's ``silkit-py`` wheel (MIT, which carries SIL Kit 5.0.3 itself)
-with no Python of the wheel's: the library loads with ctypes (`cosim.silkit.capi`) in every
+with no Python of the wheel's: the library loads with ctypes (`capi`) in every
 CPython, 3.11 too, where the wheel itself would not install.
 
 `find` looks, in this order, in ``$RBS_SILKIT`` (any SIL Kit folder: Vector's release package

@@ -2,9 +2,9 @@
 way FMPy wraps an FMU: the structures and the functions this project calls, declared here
 from the public headers, and `check`, which turns a return code into one line.
 
-`load` opens ``libSilKit.so`` where `cosim.silkit.install` says it is (``$RBS_SILKIT``, the
-cache, or an installed ``silkit-py``). Nothing here starts a thread or holds a state: the
-participants and their services are in `cosim.silkit.participant`.
+`load` opens ``libSilKit.so`` where `install` says it is (``$RBS_SILKIT``, the cache, or an
+installed ``silkit-py``). Nothing here starts a thread or holds a state: the participants
+and their services are in `participant`.
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ import can
 
 from cosim.errors import ConfigError, SimulationError
 from cosim.frames import canonical, make_frame
-from cosim.silkit import capi
+from cosim.transports.silkit import capi
 
 #: The participants' configuration: SIL Kit's own log to stdout at ``$RBS_SILKIT_LOG`` (off
 #: by default: what goes wrong is said in one line of ours), and the messages of a step sent

@@ -22,10 +22,10 @@ from collections.abc import Callable, Sequence
 
 import can
 
-from cosim import wire
-from cosim.channel import Link
 from cosim.errors import SimulationError
 from cosim.frames import canonical
+from cosim.transports.lockstep import wire
+from cosim.transports.lockstep.channel import Link
 
 RETRY, RETRY_MAX = 0.005, 0.1  # s before a late TICK is asked for again, doubling
 SILENCE = 10.0  # s without the TICK awaited before its sender is named
@@ -103,7 +103,7 @@ class _End:
 
 class Member(_End):
     """A node's end: its TICKs up, the scheduler's down. ``carrier`` carries the frames
-    (`cosim.carriers`)."""
+    (`cosim.transports.lockstep.carriers`)."""
 
     def __init__(self, link, run, me, carrier, dt, handle, watch=lambda: None):
         super().__init__(link, run, me, dt, handle, watch)

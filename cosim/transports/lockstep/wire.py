@@ -1,6 +1,6 @@
 """The lockstep's wire format: the datagrams a multi-process run's participants exchange on
-its lockstep channel (`cosim.channel`). They are the kernel's, not the vehicle's: no DBC
-knows them.
+its lockstep channel (`channel`). They are the kernel's, not the vehicle's: no DBC knows
+them.
 
 Every datagram starts with one header::
 

@@ -24,10 +24,10 @@ from typing import Any
 import can
 
 from cosim.frames import canonical, make_frame
-from cosim.silkit import capi
-from cosim.silkit.install import need
-from cosim.silkit.participant import PLAN_TOPIC, Participant, join
-from cosim.silkit.scheduler import decode
+from cosim.transports.silkit import capi
+from cosim.transports.silkit.install import need
+from cosim.transports.silkit.participant import PLAN_TOPIC, Participant, join
+from cosim.transports.silkit.scheduler import decode
 
 LAG = 2  # ticks a follower waits before it gives a tick
 GRACE = 0.2  # s after the run's stop for its last frames
@@ -35,7 +35,7 @@ GRACE = 0.2  # s after the run's stop for its last frames
 
 class SilKitFollower:
     """A passive reader of the run on the SIL Kit registry ``registry``, network
-    ``network``; the interface of `cosim.follower.Follower`."""
+    ``network``; the interface of `cosim.transports.lockstep.follower.Follower`."""
 
     def __init__(self, registry: str, network: str, name: str | None = None, wait: float = 120):
         self.lib = capi.load(need().library)

@@ -15,9 +15,9 @@ from collections.abc import Collection, Sequence
 
 import can
 
-from cosim import wire
-from cosim.channel import widen
 from cosim.errors import SimulationError
+from cosim.transports.lockstep import wire
+from cosim.transports.lockstep.channel import widen
 
 #: Ticks a follower keeps a frame no TICK has claimed before it takes it as foreign.
 UNCLAIMED = 1000

@@ -21,8 +21,8 @@ from pathlib import Path
 import can
 from can.interfaces.udp_multicast.utils import pack_message
 
-from cosim.channel import LOOPBACK
 from cosim.errors import SimulationError
+from cosim.transports.lockstep.channel import LOOPBACK
 
 IGMP = Path("/proc/net/igmp")
 CHECK_EVERY = 1.0  # s between two looks for a listener

@@ -20,12 +20,12 @@ from collections.abc import Callable
 
 from cosim.errors import SimulationError
 from cosim.frames import canonical
-from cosim.node_process import Outbox, Part
 from cosim.runtime import NodeRuntime
-from cosim.silkit import capi
-from cosim.silkit.install import need
-from cosim.silkit.participant import PLAN_TOPIC, REPORT_TOPIC, Participant, join
-from cosim.silkit.scheduler import RUN, decode, encode
+from cosim.transports.lockstep.node_process import Outbox, Part
+from cosim.transports.silkit import capi
+from cosim.transports.silkit.install import need
+from cosim.transports.silkit.participant import PLAN_TOPIC, REPORT_TOPIC, Participant, join
+from cosim.transports.silkit.scheduler import RUN, decode, encode
 
 STOPPING = 70  # SilKit_ParticipantState_Stopping
 

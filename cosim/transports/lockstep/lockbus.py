@@ -1,6 +1,6 @@
 """``rbs_lockstep``: a multi-process run's bus as a python-can interface, on the run's clock.
 
-It opens the run's lockstep channel as a follower (`cosim.follower`): every frame of the run,
+It opens the run's lockstep channel as a follower (`follower`): every frame of the run,
 in the order the nodes take them in, stamped with the virtual time it was sent at. So any
 python-can tool reads a run as it happens, or a paced run as it would on a real bus::
 
@@ -20,8 +20,8 @@ from typing import Any
 import can
 from can import BusABC, Message
 
-from cosim.channel import GROUP, Lockstep
-from cosim.follower import Follower
+from cosim.transports.lockstep.channel import GROUP, Lockstep
+from cosim.transports.lockstep.follower import Follower
 
 
 def endpoint(channel: Any) -> Lockstep:

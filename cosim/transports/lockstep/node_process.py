@@ -5,7 +5,7 @@ leaves.
    node started for one run, ``run``, takes only that run's), then makes its part of the run
    from it (``prepare``: the node, its fault scripts, its context, its bus), says READY and
    waits for START.
-2. Tick by tick (`cosim.peer`): the others' frames of the tick before in, a step, its own
+2. Tick by tick (`peer`): the others' frames of the tick before in, a step, its own
    frames out in its TICK.
 3. After the last tick it says BYE with its summary until the scheduler's FIN.
 
@@ -26,12 +26,12 @@ from dataclasses import dataclass, field
 
 import can
 
-from cosim import wire
-from cosim.channel import Link, Lockstep
 from cosim.errors import SimulationError
 from cosim.node import Hook, Node, NodeContext
-from cosim.peer import Member
 from cosim.runtime import NodeRuntime
+from cosim.transports.lockstep import wire
+from cosim.transports.lockstep.channel import Link, Lockstep
+from cosim.transports.lockstep.peer import Member
 
 LOST = 5.0  # s of silence from the scheduler after which a node leaves
 HELLO_EVERY = 0.25  # s between HELLOs, READYs and BYEs until they are answered
@@ -40,7 +40,7 @@ HELLO_EVERY = 0.25  # s between HELLOs, READYs and BYEs until they are answered
 @dataclass
 class Part:
     """What a node process runs, made from the run's plan: the node, its hooks, its context
-    and the carrier of its frames (`cosim.carriers`), with the participants of the run."""
+    and the carrier of its frames (`carriers`), with the participants of the run."""
 
     node: Node
     hooks: Sequence[Hook]

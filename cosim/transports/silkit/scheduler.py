@@ -31,10 +31,10 @@ from collections.abc import Callable, Sequence
 from cosim.errors import SimulationError
 from cosim.lockstep import Pacer
 from cosim.runtime import NodeRuntime
-from cosim.scheduler import PaceWatch
-from cosim.silkit import capi
-from cosim.silkit.install import need
-from cosim.silkit.participant import PLAN_TOPIC, REPORT_TOPIC, Participant, Registry
+from cosim.transports.lockstep.scheduler import PaceWatch
+from cosim.transports.silkit import capi
+from cosim.transports.silkit.install import need
+from cosim.transports.silkit.participant import PLAN_TOPIC, REPORT_TOPIC, Participant, Registry
 
 RUN = "rbs"  # the run's own participant
 REGISTRY_ENV = "RBS_REGISTRY"  # how a spawned group learns the registry

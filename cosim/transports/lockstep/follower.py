@@ -1,6 +1,6 @@
 """Following a multi-process run from another process, on the run's own clock.
 
-A follower hears the run's downlink (`cosim.channel`) and never sends: the scheduler's one
+A follower hears the run's downlink (`channel`) and never sends: the scheduler's one
 TICK of each tick carries every participant's frames (or, on SocketCAN, their digests, the
 frames coming from the bus itself, unfiltered), so the follower knows each frame's tick and
 time, whatever the wall clock does. Frames of IDs outside the DBC come with the tick they
@@ -14,10 +14,10 @@ from collections.abc import Iterator
 
 import can
 
-from cosim import wire
-from cosim.carriers import Inline, OnBus
-from cosim.channel import Link, Lockstep
 from cosim.frames import canonical
+from cosim.transports.lockstep import wire
+from cosim.transports.lockstep.carriers import Inline, OnBus
+from cosim.transports.lockstep.channel import Link, Lockstep
 
 LATE = 5.0  # s a follower waits for the frames a TICK announces on a bus of their own
 

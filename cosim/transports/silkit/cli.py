@@ -1,5 +1,5 @@
 """``rbs silkit``: Vector SIL Kit for ``--bus silkit``. ``install`` gets it onto this machine
-(`cosim.silkit.install`); ``info`` says which one is used; ``registry`` runs a SIL Kit
+(`cosim.transports.silkit.install`); ``info`` says which one is used; ``registry`` runs a SIL Kit
 registry in the foreground, for runs whose participants are on several machines; ``monitor``
 runs Vector's ``sil-kit-monitor`` on a registry. The parser loads nothing but the standard
 library (``rbs --help``)."""
@@ -41,7 +41,7 @@ def add_silkit_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _silkit(args: argparse.Namespace) -> int:
-    from cosim.silkit import install
+    from cosim.transports.silkit import install
 
     if args.action == "install":
         install.install()
@@ -56,8 +56,8 @@ def _silkit(args: argparse.Namespace) -> int:
     if args.action == "monitor":
         argv = [str(kit.program("sil-kit-monitor")), "--connect-uri", args.registry]
         os.execv(argv[0], argv)
-    from cosim.silkit.capi import load
-    from cosim.silkit.participant import Registry
+    from cosim.transports.silkit.capi import load
+    from cosim.transports.silkit.participant import Registry
 
     ending = {signal.SIGINT, signal.SIGTERM}
     signal.pthread_sigmask(signal.SIG_BLOCK, ending)  # for sigwait, PID 1 of a container too

@@ -19,12 +19,12 @@ from collections.abc import Callable, Sequence
 
 import can
 
-from cosim import wire
-from cosim.channel import Link, Lockstep
 from cosim.errors import SimulationError
 from cosim.lockstep import Pacer
-from cosim.peer import Hub
 from cosim.runtime import NodeRuntime
+from cosim.transports.lockstep import wire
+from cosim.transports.lockstep.channel import Link, Lockstep
+from cosim.transports.lockstep.peer import Hub
 
 STARTUP = 120.0  # s for every node to come up
 HEARTBEAT = 0.5  # s between heartbeats while the scheduler sends nothing else
