@@ -27,6 +27,19 @@ DEFAULT_BITRATE = 500_000
 DEFAULT_TX_BUFFERS = 32
 
 
+def add_registry_argument(p, own: bool = False) -> None:
+    """--registry: the SIL Kit registry of a run (default $RBS_REGISTRY, else SIL Kit's own
+    silkit://localhost:8500; with ``own``, the run's: else it starts one of its own)."""
+    fallback = None if own else "silkit://localhost:8500"
+    otherwise = "the run starts one of its own on a free port" if own else fallback
+    p.add_argument(
+        "--registry",
+        metavar="silkit://HOST:PORT",
+        default=from_env("RBS_REGISTRY", fallback),
+        help=f"on silkit, the run's SIL Kit registry (default: $RBS_REGISTRY, else {otherwise})",
+    )
+
+
 def add_live_bus_arguments(p: argparse.ArgumentParser) -> None:
     """--bus, --channel, --port of a running bus (defaults from $RBS_BUS, $RBS_CHANNEL,
     $RBS_PORT) and --timeout."""
@@ -36,13 +49,7 @@ def add_live_bus_arguments(p: argparse.ArgumentParser) -> None:
         help="the interface of the running bus: udp_multicast, socketcan or silkit "
         "(default: $RBS_BUS, else udp_multicast)",
     )
-    p.add_argument(
-        "--registry",
-        metavar="silkit://HOST:PORT",
-        default=from_env("RBS_REGISTRY", "silkit://localhost:8500"),
-        help="on silkit, the run's SIL Kit registry (default: $RBS_REGISTRY, else "
-        "silkit://localhost:8500)",
-    )
+    add_registry_argument(p)
     p.add_argument(
         "--channel",
         default=from_env("RBS_CHANNEL"),

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 from cosim.cli import from_env
 from cosim.errors import ConfigError
-from cosim.options import DEFAULT_PORT, DEFAULT_TX_BUFFERS, MULTI_PROCESS
+from cosim.options import DEFAULT_PORT, DEFAULT_TX_BUFFERS, MULTI_PROCESS, add_registry_argument
 from scenarios.options import NODES, bitrate, port_of, scenario_arguments, scenario_from
 
 if TYPE_CHECKING:
@@ -80,13 +80,7 @@ def _bus_arguments(p: argparse.ArgumentParser) -> None:
 
 def _silkit_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("Vector SIL Kit (--bus silkit)")
-    g.add_argument(
-        "--registry",
-        metavar="silkit://HOST:PORT",
-        default=from_env("RBS_REGISTRY"),
-        help="the SIL Kit registry to join (default: $RBS_REGISTRY, else the run starts one of "
-        "its own on a free port of 127.0.0.1)",
-    )
+    add_registry_argument(g, own=True)
     g.add_argument(
         "--network",
         metavar="NAME",
@@ -152,13 +146,7 @@ def add_node_command(sub: argparse._SubParsersAction) -> None:
         help="how the run is joined: its lockstep channel (udp_multicast or socketcan runs, "
         "the default) or Vector SIL Kit (default: silkit where $RBS_BUS is)",
     )
-    p.add_argument(
-        "--registry",
-        metavar="silkit://HOST:PORT",
-        default=from_env("RBS_REGISTRY", "silkit://localhost:8500"),
-        help="on silkit, the registry of the run (default: $RBS_REGISTRY, else SIL Kit's "
-        "silkit://localhost:8500)",
-    )
+    add_registry_argument(p)
     p.add_argument(
         "--port",
         type=int,
