@@ -75,6 +75,7 @@ def test_sil_kit_monitor_lists_the_participants_and_joining_changes_nothing(silk
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # Ctrl-C ends it
     )
     try:
         time.sleep(1.0)  # the monitor joins first, as a tester would
@@ -84,7 +85,11 @@ def test_sil_kit_monitor_lists_the_participants_and_joining_changes_nothing(silk
         assert done.returncode == 0, done.stderr
     finally:
         monitor.send_signal(signal.SIGINT)
-        seen, _ = monitor.communicate(timeout=10)
+        try:
+            seen, _ = monitor.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            monitor.kill()
+            seen, _ = monitor.communicate()
         reg.close()
     for name in ("rbs", "plant+driver", "ecus"):
         assert f"New Participant: '{name}'" in seen
