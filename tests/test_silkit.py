@@ -391,3 +391,24 @@ def test_the_matrix_on_silkit_makes_the_same_data_set(silkit, tmp_path):
         assert np.array_equal(np.asarray(getattr(a, name)), np.asarray(getattr(b, name))), name
     manifest = json.loads(next((tmp_path / "silkit").rglob("manifest.json")).read_text())
     assert manifest["backend"] == "silkit"
+
+
+def test_a_participant_whose_node_fails_ends_the_run_naming_it_and_why(silkit, tmp_path):
+    script = tmp_path / "boom.py"
+    script.write_text(
+        "from faults.script import FaultScript\n"
+        "class Boom(FaultScript):\n"
+        "    name, node, description = 'boom', 'brake_cu', 'raises at its onset'\n"
+        "    def on_tx(self, name, frame):\n"
+        "        if self.active():\n"
+        "            raise RuntimeError('boom at onset')\n"
+        "        return frame\n"
+    )
+    args = ("--bus", "silkit", "--participants", "ecus", "--fault", f"{script}:onset=2")
+    done = rbs("run", "profile1", "--duration", "10", *args, "--out", str(tmp_path / "run"))
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines()[-1] == (
+        f"rbs run: error: participant 'ecus' failed: fault boom ({script}:6): RuntimeError: "
+        "boom at onset"
+    )
+    assert json.loads((tmp_path / "run" / "manifest.json").read_text())["complete"] is False
