@@ -63,7 +63,7 @@ def test_one_participant_a_node_with_a_fault_gives_the_same_bits(silkit, tmp_pat
 
 def registry(silkit):
     from cosim.transports.silkit.capi import load
-    from cosim.transports.silkit.participant import Registry
+    from cosim.transports.silkit.registry import Registry
 
     return Registry(load(silkit.library))
 

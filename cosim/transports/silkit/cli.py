@@ -57,7 +57,7 @@ def _silkit(args: argparse.Namespace) -> int:
         argv = [str(kit.program("sil-kit-monitor")), "--connect-uri", args.registry]
         os.execv(argv[0], argv)
     from cosim.transports.silkit.capi import load
-    from cosim.transports.silkit.participant import Registry
+    from cosim.transports.silkit.registry import Registry
 
     ending = {signal.SIGINT, signal.SIGTERM}
     signal.pthread_sigmask(signal.SIG_BLOCK, ending)  # for sigwait, PID 1 of a container too

@@ -14,6 +14,7 @@ plan; a group whose run participant leaves, or whose run is aborted, ends in one
 from __future__ import annotations
 
 import ctypes as C
+import os
 import sys
 import threading
 from collections.abc import Callable
@@ -75,60 +76,122 @@ def _plan(part: Participant, wait: float, quiet: bool) -> dict:
 
 def _run(lib: capi.Library, part: Participant, record: dict, parts: list[Part]) -> None:
     ctx, n_ticks = parts[0].ctx, parts[0].n_ticks
-    boxes = [Outbox() for _ in parts]
-    runtimes = [
-        NodeRuntime(p.node, ctx.db, box, ctx.dt, hooks=p.hooks)
-        for p, box in zip(parts, boxes, strict=True)
-    ]
+    group = _Dispatched.of(parts) or _Listed(parts)
     report = part.publisher(REPORT_TOPIC)
     part.open_can(record["bus"]["channel"], ctx.dt, record["tag"])
     _watch_run(lib, part)
-    sent: list[list] = [[] for _ in parts]
-    wanted = [frozenset(ctx.db.codec(m).frame_id for m in p.node.rx) for p in parts]
-    transmit: list = []
 
     def step(k: int) -> None:
-        if 1 <= k <= n_ticks:
-            frames = canonical([f for own in sent for f in own] + part.take(k - 1))
-            for rt, own, ids in zip(runtimes, sent, wanted, strict=True):
-                rt.inputs.tick = k
-                mine = {id(f) for f in own}
-                theirs = [  # what its bus would pass: its IDs (every extended one), not its own
-                    f
-                    for f in frames
-                    if (f.arbitration_id in ids or f.is_extended_id) and id(f) not in mine
-                ]
-                if theirs:
-                    rt.deliver(k, theirs)
+        if k <= n_ticks:
+            group.receive(k, part.take(k - 1) if k else [])
         if k < n_ticks:
-            for i, box in enumerate(boxes):
-                box.frames = []
-                transmit[i](k)
-                sent[i] = box.frames
-                part.send(box.frames)
+            part.send(group.transmit(k))
         elif k == n_ticks:
-            summaries = {rt.node.name: rt.finish() for rt in runtimes}
+            summaries = {rt.node.name: rt.finish() for rt in group.runtimes}
             files = sorted({f for p in parts for f in p.files})
-            name, foreign = part.name, part.foreign
-            report(
-                encode(
-                    {
-                        "participant": name,
-                        "summaries": summaries,
-                        "files": files,
-                        "foreign": foreign,
-                    }
-                )
-            )
+            done = {"participant": part.name, "summaries": summaries, "files": files}
+            report(encode({**done, "foreign": part.foreign}))
 
-    for rt in runtimes:
-        rt.start(ctx)
-    transmit += [rt.transmitter() for rt in runtimes]
-    part.lifecycle(step)
-    part.start()
-    state = part.wait()
+    try:
+        part.lifecycle(step)
+        part.start()
+        state = part.wait()
+    finally:
+        group.close()
     if state != capi.SHUTDOWN:
         raise SimulationError(f"participant {part.name}: the run ended {capi.STATES[state]}")
+
+
+class _Dispatched:
+    """A group's nodes on an in-process channel of their own, clocked by the kernel's
+    compiled dispatch (`cosim.lockstep.Dispatch`), as in one process: each tick the frames
+    of the others, put in its log, and the group's own reach every node whose bus takes
+    them, but the sender's; the frames its nodes sent in a tick are the log's then."""
+
+    def __init__(self, runtimes, buses, dispatch):
+        self.runtimes, self.buses, self.dispatch = runtimes, buses, dispatch
+        self.transmit_all = [rt.transmitter() for rt in runtimes]
+
+    @classmethod
+    def of(cls, parts: list[Part]):
+        from cosim.bus import BusSpec
+        from cosim.frames import rx_filters
+        from cosim.lockstep import Dispatch
+
+        ctx = parts[0].ctx
+        spec = BusSpec("rbs_local", f"silkit-group-{os.getpid()}", bitrate=None)
+        buses = [spec.open(rx_filters(ctx.db, p.node.rx)) for p in parts]
+        runtimes = [
+            NodeRuntime(p.node, ctx.db, b, ctx.dt, hooks=p.hooks)
+            for p, b in zip(parts, buses, strict=True)
+        ]
+        for rt in runtimes:
+            rt.start(ctx)
+        dispatch = Dispatch.of(runtimes, None)
+        if dispatch is None:  # no compiled helper: the Python path, afresh
+            for b in buses:
+                b.shutdown()
+            return None
+        return cls(runtimes, buses, dispatch)
+
+    def receive(self, k: int, remote: list) -> None:
+        self.dispatch.log.extend((f, None) for f in remote)
+        self.dispatch(k)
+
+    def transmit(self, k: int) -> list:
+        for tx in self.transmit_all:
+            tx(k)
+        return [f for f, _ in self.dispatch.log]
+
+    def close(self) -> None:
+        self.dispatch.close(self.runtimes)
+        for b in self.buses:
+            b.shutdown()
+
+
+class _Listed:
+    """A group's nodes in Python: each takes the others' frames and its group's, those of
+    the IDs its bus would pass (every extended one), never its own."""
+
+    def __init__(self, parts: list[Part]):
+        ctx = parts[0].ctx
+        self.boxes = [Outbox() for _ in parts]
+        self.runtimes = [
+            NodeRuntime(p.node, ctx.db, box, ctx.dt, hooks=p.hooks)
+            for p, box in zip(parts, self.boxes, strict=True)
+        ]
+        for rt in self.runtimes:
+            rt.start(ctx)
+        self.transmit_all = [rt.transmitter() for rt in self.runtimes]
+        self.sent: list[list] = [[] for _ in parts]
+        self.wanted = [frozenset(ctx.db.codec(m).frame_id for m in p.node.rx) for p in parts]
+
+    def receive(self, k: int, remote: list) -> None:
+        if not k:
+            return
+        frames = canonical([f for own in self.sent for f in own] + remote)
+        for rt, own, ids in zip(self.runtimes, self.sent, self.wanted, strict=True):
+            rt.inputs.tick = k
+            mine = {id(f) for f in own}
+            theirs = [
+                f
+                for f in frames
+                if (f.arbitration_id in ids or f.is_extended_id) and id(f) not in mine
+            ]
+            if theirs:
+                rt.deliver(k, theirs)
+
+    def transmit(self, k: int) -> list:
+        out = []
+        for i, box in enumerate(self.boxes):
+            box.frames = []
+            self.transmit_all[i](k)
+            self.sent[i] = box.frames
+            out += box.frames
+        return out
+
+    def close(self) -> None:
+        pass
 
 
 def _watch_run(lib: capi.Library, part: Participant) -> None:

@@ -53,7 +53,7 @@ def configuration(lib: capi.Library) -> capi.P:
         try:
             lib.ParticipantConfiguration_FromFile(C.byref(cfg), path.encode())
         except SimulationError as exc:
-            raise ConfigError(f"${CONFIG_ENV}={path}: {_reason(exc)}") from None
+            raise ConfigError(f"${CONFIG_ENV}={path}: {failure(exc)}") from None
         return cfg
     level = os.environ.get(LOG_ENV, "off").strip().capitalize()
     if level not in ("Trace", "Debug", "Info", "Warn", "Error", "Critical", "Off"):
@@ -84,7 +84,7 @@ class Participant:
                 C.byref(self.handle), configuration(lib), name.encode(), registry.encode()
             )
         except SimulationError as exc:
-            why = _reason(exc)
+            why = failure(exc)
             if "already exists" in why:
                 why = (
                     "a participant of that name is already there (another run? leave "
@@ -297,45 +297,7 @@ def join(lib: capi.Library, name: str, registry: str, wait: float) -> Participan
         time.sleep(0.5)
 
 
-def _reason(exc: SimulationError) -> str:
+def failure(exc: SimulationError) -> str:
     text = str(exc)
     text = text.split(": ", 1)[1] if ": " in text else text
     return text.removeprefix("ERROR: ")
-
-
-class Registry:
-    """A SIL Kit registry in this process, listening on ``listen`` (port 0: any free one);
-    ``uri`` is where it is."""
-
-    def __init__(self, lib: capi.Library, listen: str = "silkit://127.0.0.1:0"):
-        self.lib = lib
-        self.handle = capi.handle()
-        lib.Vendor_Vector_SilKitRegistry_Create(C.byref(self.handle), configuration(lib))
-        out = C.c_char_p()
-        try:
-            lib.Vendor_Vector_SilKitRegistry_StartListening(
-                self.handle, listen.encode(), C.byref(out)
-            )
-        except SimulationError as exc:
-            self.close()
-            raise SimulationError(
-                f"cannot start a SIL Kit registry on {listen}: {_reason(exc)}"
-            ) from None
-        self.uri = out.value.decode()
-        self.idle = threading.Event()  # every participant that came has left
-        self._handler = capi.RegistryHandler(lambda _ctx, _registry: self.idle.set())
-        lib.Vendor_Vector_SilKitRegistry_SetAllDisconnectedHandler(self.handle, None, self._handler)
-
-    def close(self) -> None:
-        if self.handle:
-            self.lib.Vendor_Vector_SilKitRegistry_Destroy(self.handle)
-            self.handle = capi.handle()
-
-
-def wait_until(done: Callable[[], bool], seconds: float, every: float = 0.02) -> bool:
-    end = time.monotonic() + seconds
-    while not done():
-        if time.monotonic() > end:
-            return False
-        time.sleep(every)
-    return True

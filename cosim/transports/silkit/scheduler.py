@@ -34,7 +34,8 @@ from cosim.runtime import NodeRuntime
 from cosim.transports.lockstep.scheduler import PaceWatch
 from cosim.transports.silkit import capi
 from cosim.transports.silkit.install import need
-from cosim.transports.silkit.participant import PLAN_TOPIC, REPORT_TOPIC, Participant, Registry
+from cosim.transports.silkit.participant import PLAN_TOPIC, REPORT_TOPIC, Participant
+from cosim.transports.silkit.registry import Registry
 
 RUN = "rbs"  # the run's own participant
 REGISTRY_ENV = "RBS_REGISTRY"  # how a spawned group learns the registry
