@@ -6,10 +6,12 @@ A follower is a participant of its own that only listens: no lifecycle, no time
 synchronisation, so it may join at any time and the run goes on as without it (tested). It
 takes the run's plan from ``rbs/plan`` (its tick, its tag), then every frame of the run with
 the virtual time of the step it was sent in. Its frames come from every participant on a
-connection of each one's, in each one's order, so a tick is given once frames of a tick
-`LAG` ticks later have come (the run then is past it), or once the run has stopped; a frame
-of a tick already given is counted (``lost``), never given. Frames without the run's tag
-(a sender not in the run) come as foreign, with the tick heard newest.
+connection of each one's, in each one's order, and each frame names its sender (its virtual
+CAN network ID): so a tick is given once every sender heard so far has sent a frame of a
+later tick, or once the run has stopped. A sender that falls silent holds the ticks back
+`SILENT` seconds at most. A frame of a tick already given is counted (``lost``), never
+given. Frames without the run's tag (a sender not in the run) come as foreign, with the tick
+given next.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from cosim.transports.silkit.install import need
 from cosim.transports.silkit.participant import PLAN_TOPIC, Participant, join
 from cosim.transports.silkit.scheduler import decode
 
-LAG = 2  # ticks a follower waits before it gives a tick
+SILENT = 1.0  # s of wall time a follower waits for a sender that has gone quiet
 GRACE = 0.2  # s after the run's stop for its last frames
 
 
@@ -44,7 +46,7 @@ class SilKitFollower:
         self.network = network
         self._plans: deque[bytes] = deque()
         self.part.subscribe(PLAN_TOPIC, self._plans.append)
-        self._frames: deque[tuple[int, bool, can.Message]] = deque()  # (tick, ours, frame)
+        self._frames: deque[tuple[int, int, can.Message]] = deque()  # (tick, sender, frame)
         self._stopped: float | None = None
         self._watch_system()
         self.run: int | None = None  # the run's tag, once its plan came
@@ -52,6 +54,8 @@ class SilKitFollower:
         self.foreign: list[can.Message] = []
         self.next: int | None = None
         self.newest = -1
+        self.latest: dict[int, int] = {}  # each sender's newest tick
+        self.came: dict[int, float] = {}  # when a tick's first frame came (wall time)
         self.lost = 0
         self.heard: float | None = None
 
@@ -78,7 +82,7 @@ class SilKitFollower:
             data = C.string_at(f.data.data, f.data.size) if f.data.size else b""
             tick = e.timestamp // step
             frame = make_frame(tick * self.dt, f.id, bool(f.flags & capi.FLAG_IDE), data)
-            self._frames.append((tick, f.af == tag, frame))
+            self._frames.append((tick, f.vcid if f.af == tag else -1, frame))
 
         self.part.network, self.part.dt, self.part.step_ns = self.network, self.dt, step
         self.part.can = capi.handle()
@@ -100,14 +104,17 @@ class SilKitFollower:
         if self.run is None and self._plans:
             self._join()
         while self._frames:
-            tick, ours, frame = self._frames.popleft()
+            tick, sender, frame = self._frames.popleft()
             self.heard = time.monotonic()
-            if not ours:
+            if sender < 0:
                 self.foreign.append(frame)
-            elif self.next is not None and tick < self.next:
+                continue
+            self.latest[sender] = max(self.latest.get(sender, -1), tick)
+            if self.next is not None and tick < self.next:
                 self.lost += 1
             else:
                 self.ticks.setdefault(tick, []).append(frame)
+                self.came.setdefault(tick, self.heard)
                 self.newest = max(self.newest, tick)
 
     @property
@@ -118,10 +125,16 @@ class SilKitFollower:
         """(tick, the frames sent in it, foreign frames heard meanwhile) of the ticks the run
         is past, in order."""
         self.hear(timeout)
-        last = self.newest if self.ended else self.newest - LAG
+        if self.ended:
+            last = self.newest
+        else:  # every sender is past it, or the silent ones had their time
+            last = min(self.latest.values(), default=0) - 1
+            waited = [t for t, at in self.came.items() if time.monotonic() - at > SILENT]
+            last = max(last, max(waited, default=-1))
         out = []
         for k in sorted(t for t in self.ticks if t <= last):  # a tick with no frame: none
             self.next = k + 1
+            self.came.pop(k, None)
             foreign, self.foreign = self.foreign, []
             out.append((k, canonical(self.ticks.pop(k)), foreign))
         return out

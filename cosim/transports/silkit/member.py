@@ -78,7 +78,8 @@ def _run(lib: capi.Library, part: Participant, record: dict, parts: list[Part]) 
     ctx, n_ticks = parts[0].ctx, parts[0].n_ticks
     group = _Dispatched.of(parts) or _Listed(parts)
     report = part.publisher(REPORT_TOPIC)
-    part.open_can(record["bus"]["channel"], ctx.dt, record["tag"])
+    sender = list(record["participants"]).index(part.name) + 1
+    part.open_can(record["bus"]["channel"], ctx.dt, record["tag"], sender=sender)
     _watch_run(lib, part)
 
     def step(k: int) -> None:

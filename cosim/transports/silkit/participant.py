@@ -42,6 +42,8 @@ CONFIG = (
     '{"Logging": {"Sinks": [{"Type": "Stdout", "Level": "%s"}]}, '
     '"Experimental": {"TimeSynchronization": {"EnableMessageAggregation": "On"}}}'
 )
+#: The number in the frames of the run's own participant (the groups are 1, 2, ...).
+RUN_SENDER = 255
 PLAN_TOPIC, REPORT_TOPIC = "rbs/plan", "rbs/report"
 MEDIA = b"application/json"
 
@@ -98,13 +100,17 @@ class Participant:
 
     # -- the CAN controller -----------------------------------------------------------------
 
-    def open_can(self, network: str, dt: float, tag: int, receive: bool = True) -> None:
+    def open_can(
+        self, network: str, dt: float, tag: int, receive: bool = True, sender: int = 0
+    ) -> None:
         """The CAN controller on ``network``, whose frames are taken by ticks of ``dt``
         seconds; frames received go to the inbox. ``tag`` marks the run's frames: the
         participants of a run put it in each frame's acceptance field (a field of CAN XL's,
         which SIL Kit carries with every frame and a classical controller ignores), since
         SIL Kit's CAN events do not say who sent a frame; one without it came from a sender
-        not in the run, and is counted (``foreign``), never delivered."""
+        not in the run, and is counted (``foreign``), never delivered. ``sender`` (1..255, the
+        participant's number in the run) goes in the virtual CAN network ID of each frame
+        (CAN XL's too): a listener knows by it when a sender is past a tick (`SENDERS`)."""
         self.network, self.dt, self.step_ns = network, dt, round(dt * 1e9)
         self.tag, self.foreign = tag, 0
         self.can = capi.handle()
@@ -116,7 +122,7 @@ class Participant:
                 self.can, None, handler, capi.RECEIVE, C.byref(C.c_uint64())
             )
         self._frame = capi.make(capi.CanFrame)
-        self._frame.af = tag
+        self._frame.af, self._frame.vcid = tag, sender
         self._payload = (C.c_uint8 * 64)()
         self._frame.data.data = C.cast(self._payload, C.POINTER(C.c_uint8))
 

@@ -34,7 +34,12 @@ from cosim.runtime import NodeRuntime
 from cosim.transports.lockstep.scheduler import PaceWatch
 from cosim.transports.silkit import capi
 from cosim.transports.silkit.install import need
-from cosim.transports.silkit.participant import PLAN_TOPIC, REPORT_TOPIC, Participant
+from cosim.transports.silkit.participant import (
+    PLAN_TOPIC,
+    REPORT_TOPIC,
+    RUN_SENDER,
+    Participant,
+)
 from cosim.transports.silkit.registry import Registry
 
 RUN = "rbs"  # the run's own participant
@@ -122,7 +127,7 @@ class SilKitRun:
         plan = {**record, "participants": groups, "tag": self.tag, "dt": dt}
         self.part.publisher(PLAN_TOPIC, history=1)(encode(plan))
         self.part.subscribe(REPORT_TOPIC, self._report)
-        self.part.open_can(network, dt, self.tag)
+        self.part.open_can(network, dt, self.tag, sender=RUN_SENDER)
 
     def _controller(self, names: Sequence[str]) -> None:
         controller = capi.handle()
