@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import ctypes as C
 import os
+import secrets
+import socket
 import threading
 import time
 from collections import deque
@@ -35,13 +37,19 @@ SILENT = 1.0  # s of wall time a follower waits for a sender that has gone quiet
 GRACE = 0.2  # s after the run's stop for its last frames
 
 
+def unique() -> str:
+    """A listener's name of its own: containers all have PID 1."""
+    return f"{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(2)}"
+
+
 class SilKitFollower:
     """A passive reader of the run on the SIL Kit registry ``registry``, network
     ``network``; the interface of `cosim.transports.lockstep.follower.Follower`."""
 
     def __init__(self, registry: str, network: str, name: str | None = None, wait: float = 120):
         self.lib = capi.load(need().library)
-        self.part = join(self.lib, name or f"rbs-follower-{os.getpid()}", registry, wait)
+        name = name or f"rbs-follower-{unique()}"
+        self.part = join(self.lib, name, registry, wait)
         self.where = f"the SIL Kit registry {registry}"
         self.network = network
         self._plans: deque[bytes] = deque()
@@ -161,7 +169,8 @@ class SilKitBus(can.BusABC):
         registry = registry or os.environ.get("RBS_REGISTRY") or "silkit://localhost:8500"
         self.channel_info = f"silkit {channel} on {registry}"
         self.lib = capi.load(need().library)
-        self.part = Participant(self.lib, kwargs.pop("name", f"python-can-{os.getpid()}"), registry)
+        name = kwargs.pop("name", None) or f"python-can-{unique()}"
+        self.part = Participant(self.lib, name, registry)
         self.part.open_can(str(channel), 1e-9, tag=0, receive=False)
         self._queue: deque[can.Message] = deque()
         self._came = threading.Event()

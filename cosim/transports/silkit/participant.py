@@ -30,9 +30,11 @@ from cosim.frames import canonical, make_frame
 from cosim.transports.silkit import capi
 
 #: The participants' configuration: SIL Kit's own log to stdout at ``$RBS_SILKIT_LOG`` (off
-#: by default: what goes wrong is said in one line of ours), and the messages of a step sent
-#: together at its end (SIL Kit's message aggregation: 17x real time against 13x without, for
-#: 300 s of Profile 1 in two participants here).
+#: by default: what goes wrong is said in one line of ours), and no message aggregation:
+#: with it SIL Kit sends a step's messages together, 32x real time against 22x without for
+#: Profile 1 in two participants here, but holds a seldom sender's frames back from a
+#: listener with no time synchronisation for seconds (BattParam_ECU, every 100 ms, from
+#: the BCU alone: `rbs monitor` raised its timeout). ``$RBS_SILKIT_CONFIG`` may turn it on.
 LOG_ENV = "RBS_SILKIT_LOG"
 #: A participant configuration file of SIL Kit's own (YAML or JSON) used instead of ours, for
 #: what ours does not set: e.g. ``Middleware: {EnableDomainSockets: false}``, so that the
@@ -40,7 +42,7 @@ LOG_ENV = "RBS_SILKIT_LOG"
 CONFIG_ENV = "RBS_SILKIT_CONFIG"
 CONFIG = (
     '{"Logging": {"Sinks": [{"Type": "Stdout", "Level": "%s"}]}, '
-    '"Experimental": {"TimeSynchronization": {"EnableMessageAggregation": "On"}}}'
+    '"Experimental": {"TimeSynchronization": {"EnableMessageAggregation": "Off"}}}'
 )
 #: The number in the frames of the run's own participant (the groups are 1, 2, ...).
 RUN_SENDER = 255

@@ -148,12 +148,16 @@ class SilKitRun:
 
     def run(self, local: Sequence[NodeRuntime], n_ticks: int, realtime, progress) -> dict:
         """Ticks 0 .. n_ticks-1 and the last receive phase; the nodes' reports by group."""
-        pacer = Pacer(self.dt, realtime)
-        pace = PaceWatch(realtime, self.dt, self.names, _stderr)
         part = self.part
+        clocks: list = []  # the pacer and the pace watch, from the first tick on
 
         def step(k: int) -> None:
             self.tick = k
+            if not clocks:
+                clocks.extend(
+                    [Pacer(self.dt, realtime), PaceWatch(realtime, self.dt, self.names, _stderr)]
+                )
+            pacer, pace = clocks
             if k > n_ticks:
                 missing = [g for g, _ in self.groups if g not in self.reports]
                 if missing:
@@ -181,7 +185,7 @@ class SilKitRun:
         self._spawn()
         self.began = time.monotonic()
         part.wait(self._watch)
-        self.pace = pace.summary(n_ticks)
+        self.pace = clocks[1].summary(n_ticks)
         self.foreign = {RUN: part.foreign, **{g: r["foreign"] for g, r in self.reports.items()}}
         if part.late:
             raise SimulationError(f"{part.late} frame(s) came after their tick was taken")
