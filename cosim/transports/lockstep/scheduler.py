@@ -231,14 +231,21 @@ class PaceWatch:
             return
         achieved = (k - self.mark_tick) * self.dt / (now - self.mark)
         if achieved < 0.95 * self.asked:
-            self.report(
-                f"behind the pace: {achieved:.3g}x real time, not the {self.asked:g}x asked "
-                f"(the slowest: {self.slowest()})"
-            )
-            self.warned = True
+            self._behind(achieved)
         self.mark, self.mark_tick = now, k
 
+    def _behind(self, achieved: float) -> None:
+        self.report(
+            f"behind the pace: {achieved:.3g}x real time, not the {self.asked:g}x asked "
+            f"(the slowest: {self.slowest()})"
+        )
+        self.warned = True
+
     def summary(self, n_ticks: int) -> dict:
+        """The pace asked and achieved; a run too short for a warning on the way that fell
+        behind is said now."""
         wall = time.monotonic() - self.start
         achieved = round(n_ticks * self.dt / wall, 3) if wall > 0 else None
+        if self.asked and not self.warned and achieved and achieved < 0.95 * self.asked:
+            self._behind(achieved)
         return {"asked": self.asked, "achieved": achieved, "slowest": self.slowest()}
