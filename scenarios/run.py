@@ -94,14 +94,19 @@ def _multi_process(
     port = bus.port or free_port()
     options.lockstep = Lockstep(port=port + 1, loopback=not external, loss=loss)
     options.startup = startup
-    options.plan = {
+    options.plan = _nodes_plan(plan, folder, bus)
+    if not external:  # else the nodes are started elsewhere: the scheduler waits
+        options.spawn = _spawn(port, loss)
+    return replace(bus, port=port)
+
+
+def _nodes_plan(plan: RunPlan, folder: RunFolder, bus: BusSpec) -> dict:
+    """What the node processes are sent: the plan, the run folder they share, the bus."""
+    return {
         **plan.record(),
         "folder": str(folder.path),
         "bus": {"interface": bus.interface, "channel": bus.where},
     }
-    if not external:  # else the nodes are started elsewhere: the scheduler waits
-        options.spawn = _spawn(port, loss)
-    return replace(bus, port=port)
 
 
 def _silkit(plan, bus, options, folder, external, startup, participants) -> None:
@@ -112,13 +117,9 @@ def _silkit(plan, bus, options, folder, external, startup, participants) -> None
         raise ConfigError("a run on silkit needs a run folder")
     if external and not bus.registry:
         raise ConfigError("participants started elsewhere need the run's --registry")
-    options.participants = groups(participants or DEFAULT, [n.name for n in plan.nodes()])
+    options.participants = groups(participants or DEFAULT)
     options.startup = startup
-    options.plan = {
-        **plan.record(),
-        "folder": str(folder.path),
-        "bus": {"interface": bus.interface, "channel": bus.where},
-    }
+    options.plan = _nodes_plan(plan, folder, bus)
     if not external:
         parent = os.getpid()
         options.spawn = lambda group, index, run: [

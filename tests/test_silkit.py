@@ -412,3 +412,17 @@ def test_a_participant_whose_node_fails_ends_the_run_naming_it_and_why(silkit, t
         "boom at onset"
     )
     assert json.loads((tmp_path / "run" / "manifest.json").read_text())["complete"] is False
+
+
+def test_without_the_compiled_helpers_a_group_gives_the_same_bits(silkit, tmp_path):
+    out = tmp_path / "pure"
+    args = ("--bus", "silkit", "--participants", "plant+driver,ecus", "--fault", "F9:onset=4")
+    done = subprocess.run(
+        rbs_cmd("run", "profile1", "--duration", "10", *args, "--trace", "--out", str(out)),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "RBS_PURE_PYTHON": "1"},
+    )
+    assert done.returncode == 0, done.stderr
+    same_run(in_process(tmp_path / "local", 10.0, "F9:onset=4"), out)

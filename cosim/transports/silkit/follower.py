@@ -27,10 +27,10 @@ from typing import Any
 
 import can
 
-from cosim.frames import canonical, make_frame
+from cosim.frames import canonical
 from cosim.transports.silkit import capi
 from cosim.transports.silkit.install import need
-from cosim.transports.silkit.participant import PLAN_TOPIC, Participant, join
+from cosim.transports.silkit.participant import PLAN_TOPIC, Participant, join, message
 from cosim.transports.silkit.scheduler import decode
 
 SILENT = 1.0  # s of wall time a follower waits for a sender that has gone quiet
@@ -87,21 +87,11 @@ class SilKitFollower:
         def on_frame(_ctx, _controller, event) -> None:
             e = event.contents
             f = e.frame.contents
-            data = C.string_at(f.data.data, f.data.size) if f.data.size else b""
             tick = e.timestamp // step
-            frame = make_frame(tick * self.dt, f.id, bool(f.flags & capi.FLAG_IDE), data)
-            self._frames.append((tick, f.vcid if f.af == tag else -1, frame))
+            self._frames.append((tick, f.vcid if f.af == tag else -1, message(f, tick * self.dt)))
 
-        self.part.network, self.part.dt, self.part.step_ns = self.network, self.dt, step
-        self.part.can = capi.handle()
-        self.lib.CanController_Create(
-            C.byref(self.part.can), self.part.handle, b"CAN", self.network.encode()
-        )
-        handler = capi.CanFrameHandler(on_frame)
-        self.part._keep.append(handler)
-        self.lib.CanController_AddFrameHandler(
-            self.part.can, None, handler, capi.RECEIVE, C.byref(C.c_uint64())
-        )
+        self.part.open_can(self.network, self.dt, tag, receive=False)
+        self.part.listen(on_frame)
         self.lib.CanController_Start(self.part.can)
         self.run = tag
 
@@ -177,16 +167,10 @@ class SilKitBus(can.BusABC):
 
         def on_frame(_ctx, _controller, event) -> None:
             e = event.contents
-            f = e.frame.contents
-            data = C.string_at(f.data.data, f.data.size) if f.data.size else b""
-            ext = bool(f.flags & capi.FLAG_IDE)
-            self._queue.append(make_frame(e.timestamp / 1e9, f.id, ext, data))
+            self._queue.append(message(e.frame.contents, e.timestamp / 1e9))
             self._came.set()
 
-        self._handler = capi.CanFrameHandler(on_frame)
-        self.lib.CanController_AddFrameHandler(
-            self.part.can, None, self._handler, capi.RECEIVE, C.byref(C.c_uint64())
-        )
+        self.part.listen(on_frame)
         self.lib.CanController_Start(self.part.can)
         super().__init__(channel=channel, **kwargs)
 

@@ -112,21 +112,27 @@ class Participant:
         SIL Kit's CAN events do not say who sent a frame; one without it came from a sender
         not in the run, and is counted (``foreign``), never delivered. ``sender`` (1..255, the
         participant's number in the run) goes in the virtual CAN network ID of each frame
-        (CAN XL's too): a listener knows by it when a sender is past a tick (`SENDERS`)."""
+        (CAN XL's too): a listener knows by it when a sender is past a tick
+        (`cosim.transports.silkit.follower`)."""
         self.network, self.dt, self.step_ns = network, dt, round(dt * 1e9)
         self.tag, self.foreign = tag, 0
         self.can = capi.handle()
         self.lib.CanController_Create(C.byref(self.can), self.handle, b"CAN", self.network.encode())
         if receive:
-            handler = capi.CanFrameHandler(self._on_frame)
-            self._keep.append(handler)
-            self.lib.CanController_AddFrameHandler(
-                self.can, None, handler, capi.RECEIVE, C.byref(C.c_uint64())
-            )
+            self.listen(self._on_frame)
         self._frame = capi.make(capi.CanFrame)
         self._frame.af, self._frame.vcid = tag, sender
         self._payload = (C.c_uint8 * 64)()
         self._frame.data.data = C.cast(self._payload, C.POINTER(C.c_uint8))
+
+    def listen(self, on_frame) -> None:
+        """Has ``on_frame(ctx, controller, event)`` called on SIL Kit's thread for every frame
+        the CAN controller receives."""
+        handler = capi.CanFrameHandler(on_frame)
+        self._keep.append(handler)
+        self.lib.CanController_AddFrameHandler(
+            self.can, None, handler, capi.RECEIVE, C.byref(C.c_uint64())
+        )
 
     def _on_frame(self, _ctx, _controller, event) -> None:
         e = event.contents
@@ -138,11 +144,7 @@ class Participant:
         if tick <= self.taken:
             self.late += 1  # SIL Kit's ordering says never; counted, never delivered
             return
-        data = C.string_at(f.data.data, f.data.size) if f.data.size else b""
-        frame = make_frame(tick * self.dt, f.id, bool(f.flags & capi.FLAG_IDE), data)
-        if f.flags & capi.FLAG_RTR:
-            frame.is_remote_frame, frame.dlc = True, f.dlc
-        self.inbox.setdefault(tick, []).append(frame)
+        self.inbox.setdefault(tick, []).append(message(f, tick * self.dt))
 
     def send(self, frames: Sequence[can.Message]) -> None:
         """Sends frames on the network, stamped by SIL Kit with this step's time."""
@@ -290,6 +292,15 @@ class Participant:
             with contextlib.suppress(SimulationError):
                 self.lib.Participant_Destroy(self.handle)
             self.handle = capi.handle()
+
+
+def message(f: capi.CanFrame, t: float) -> can.Message:
+    """A SIL Kit CAN frame as the kernel's message, stamped ``t``."""
+    data = C.string_at(f.data.data, f.data.size) if f.data.size else b""
+    frame = make_frame(t, f.id, bool(f.flags & capi.FLAG_IDE), data)
+    if f.flags & capi.FLAG_RTR:
+        frame.is_remote_frame, frame.dlc = True, f.dlc
+    return frame
 
 
 def join(lib: capi.Library, name: str, registry: str, wait: float) -> Participant:
