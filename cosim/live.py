@@ -19,7 +19,7 @@ from collections.abc import Callable
 import can
 
 from cosim.bus import BusSpec
-from cosim.errors import ConfigError
+from cosim.errors import ConfigError, SimulationError
 from cosim.options import LIVE_BUSES, SILKIT
 from cosim.transports.lockstep.channel import Lockstep
 from cosim.transports.lockstep.follower import Follower
@@ -92,6 +92,12 @@ class Live:
                         on_tick(k, [*frames, *foreign])
                         heard = time.monotonic()
                     if self.follower.over:
+                        missed = self.follower.missed()
+                        if missed:
+                            raise SimulationError(
+                                f"{missed} of the run on {self.lockstep} never reached this "
+                                "tool: what it printed, logged or monitored misses them"
+                            )
                         return
                 elif self.bus is None:
                     self.follower.hear(0.05)

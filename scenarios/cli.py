@@ -268,9 +268,13 @@ def _bus_of(args: argparse.Namespace) -> tuple[BusSpec, bool]:
     if external and args.bus not in (*MULTI_PROCESS, "silkit"):
         raise ConfigError(f"--nodes external needs --bus {', '.join(MULTI_PROCESS)} or silkit")
     silkit = args.bus == "silkit"
-    for option in ("registry", "network", "participants"):
-        if getattr(args, option) is not None and not silkit and option != "registry":
+    for option in ("network", "participants"):
+        if getattr(args, option) is not None and not silkit:
             raise ConfigError(f"--{option} is for --bus silkit")
+    if silkit and args.participants is not None:
+        from scenarios.participants import groups
+
+        groups(args.participants)  # refused here, before any run is made
     bus = BusSpec(
         args.bus,
         args.network or args.channel if silkit else args.channel,

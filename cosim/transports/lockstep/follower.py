@@ -82,6 +82,10 @@ class Follower:
                 out.append((k, canonical(frames), foreign))
         return out
 
+    def missed(self) -> str | None:
+        """What of the run never reached this follower, if anything."""
+        return f"the frames of {self.lost} tick(s)" if self.lost else None
+
     @property
     def over(self) -> bool:
         """The run has ended and every tick of it has been given."""

@@ -137,6 +137,10 @@ class SilKitFollower:
             out.append((k, canonical(self.ticks.pop(k)), foreign))
         return out
 
+    def missed(self) -> str | None:
+        """What of the run never reached this follower, if anything."""
+        return f"{self.lost} frame(s)" if self.lost else None
+
     @property
     def over(self) -> bool:
         return self.ended and not self.ticks

@@ -82,7 +82,6 @@ class Participant:
         self.state = 0
         self.inbox: dict[int, list[can.Message]] = {}
         self.taken = -1
-        self.late = 0
         try:
             lib.Participant_Create(
                 C.byref(self.handle), configuration(lib), name.encode(), registry.encode()
@@ -141,8 +140,8 @@ class Participant:
             self.foreign += 1
             return
         tick = e.timestamp // self.step_ns
-        if tick <= self.taken:
-            self.late += 1  # SIL Kit's ordering says never; counted, never delivered
+        if tick <= self.taken:  # SIL Kit's ordering says never: were it so, the run is wrong
+            self.fail(self._late(tick, f.id))
             return
         self.inbox.setdefault(tick, []).append(message(f, tick * self.dt))
 
@@ -171,9 +170,16 @@ class Participant:
     def take(self, tick: int) -> list[can.Message]:
         """The frames sent elsewhere in ``tick``, in the canonical order."""
         self.taken = tick
-        for old in [t for t in self.inbox if t < tick]:  # none, by SIL Kit's ordering
-            self.late += len(self.inbox.pop(old))
+        old = min(self.inbox, default=tick)
+        if old < tick:  # none, by SIL Kit's ordering
+            raise self._late(old, self.inbox[old][0].arbitration_id)
         return canonical(self.inbox.pop(tick, []))
+
+    def _late(self, tick: int, ident: int) -> SimulationError:
+        return SimulationError(
+            f"participant {self.name}: a frame of tick {tick} (ID 0x{ident:X}) came after "
+            "that tick was taken"
+        )
 
     # -- the run's topics -------------------------------------------------------------------
 

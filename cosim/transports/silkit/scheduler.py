@@ -187,8 +187,6 @@ class SilKitRun:
         part.wait(self._watch)
         self.pace = clocks[1].summary(n_ticks)
         self.foreign = {RUN: part.foreign, **{g: r["foreign"] for g, r in self.reports.items()}}
-        if part.late:
-            raise SimulationError(f"{part.late} frame(s) came after their tick was taken")
         return self.reports
 
     def _spawn(self) -> None:
