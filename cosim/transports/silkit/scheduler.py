@@ -44,6 +44,7 @@ from cosim.transports.silkit.registry import Registry
 
 RUN = "rbs"  # the run's own participant
 REGISTRY_ENV = "RBS_REGISTRY"  # how a spawned group learns the registry
+DEATH_GRACE = 1.0  # s a dead group's own report of why is waited for
 
 
 def encode(record: dict) -> bytes:
@@ -117,6 +118,7 @@ class SilKitRun:
         self.registry = Registry(self.lib) if registry is None else None
         self.uri = registry or self.registry.uri
         self.procs: list[tuple[str, subprocess.Popen]] = []
+        self.dead: dict[str, tuple[float, int]] = {}  # group: (first seen dead, tick then)
         self.reports: dict[str, dict] = {}
         self.tick = -1
         self.part = Participant(self.lib, RUN, self.uri)
@@ -198,13 +200,20 @@ class SilKitRun:
     def _watch(self) -> None:
         """While the run goes: a group process that died, a participant that failed or
         left, or one that has not come in ``startup`` seconds, ends it."""
+        now = time.monotonic()
         for group, proc in self.procs:
             code = proc.poll()
             if code is not None and not (code == 0 and self.watch.finished):
+                # a group that exits may have said why: its status may still be on its way
+                seen = self.dead.setdefault(group, (now, self.tick))
+                if code > 0 and now - seen[0] < DEATH_GRACE:
+                    continue
+                if code > 0 and self.watch.problem is not None:
+                    self.abort(self.watch.problem)
                 how = f"signal {-code}" if code < 0 else f"exit code {code}"
-                at = f"at tick {self.tick}" if self.tick >= 0 else "before the first tick"
+                at = f"at tick {seen[1]}" if seen[1] >= 0 else "before the first tick"
                 self.abort(f"participant '{group}' died ({how}) {at}")
-        if self.watch.problem is not None:
+        if self.watch.problem is not None and not self.dead:
             self.abort(self.watch.problem)
         if self.tick < 0 and time.monotonic() - self.began > self.startup:
             missing = ", ".join(self.watch.missing()) or "-"
