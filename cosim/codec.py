@@ -269,6 +269,10 @@ class Database:
         except KeyError:
             raise ConfigError(f"{self.name}: no message named '{name}'") from None
 
+    def sent_by(self, node: str) -> list[FrameCodec]:
+        """The codecs of the messages the DBC's node ``node`` (a BU_) sends."""
+        return [c for c in self.codecs if node in c.message.senders]
+
     def monitored_signals(self) -> list[tuple[int, str, str]]:
         """(number, signal name, unit) of the monitored signals S1..S25, in order."""
         found = []

@@ -31,6 +31,7 @@ from cosim.node import Hook, Node, NodeContext
 from cosim.recorder import Recorder
 from cosim.runfolder import RunFolder
 from cosim.runtime import NodeRuntime
+from cosim.standin import Relays
 from cosim.timedbus import TimedBus
 from cosim.traces import TraceFile, formats
 from cosim.transports.lockstep.carriers import Inline, OnBus
@@ -80,6 +81,8 @@ class RunOptions:
     spawn: Callable[[str, int, int], list[str]] | None = None
     startup: float = STARTUP
     participants: Sequence[tuple[str, Sequence[str]]] = ()  # SIL Kit: (group, its nodes)
+    #: SIL Kit: the frames of the run's external nodes, (ID, extended): node
+    external: dict[tuple[int, bool], str] = field(default_factory=dict)
 
 
 def execute(
@@ -201,13 +204,19 @@ def _run_silkit(db, nodes, local, ctx, n_ticks, bus, o) -> dict:
         raise ConfigError("a run on silkit needs a run folder")
     groups = o.participants or [(n.name, [n.name]) for n in nodes]
     spawn = None if o.spawn is None else (lambda group, i: o.spawn(group, i, 0))
-    run = SilKitRun(groups, o.plan, bus.registry, bus.where, ctx.dt, spawn, o.startup)
+    run = SilKitRun(
+        groups, o.plan, bus.registry, bus.where, ctx.dt, spawn, o.startup, external=o.external
+    )
     try:
+        run.part.relay = Relays(db, ctx, o.external, o.hooks) or None
         runtimes = [NodeRuntime(n, db, Outbox(), ctx.dt) for n in local]
         for rt in runtimes:
             rt.start(ctx)
         reports = run.run(runtimes, n_ticks, o.realtime, o.progress)
-        summary: dict = {"pace": run.pace, "silkit": {"foreign_frames": run.foreign}}
+        silkit: dict = {"foreign_frames": run.foreign}
+        if o.external:  # the frames each external node was heard to send
+            silkit["external_frames"] = run.part.heard
+        summary: dict = {"pace": run.pace, "silkit": silkit}
         by_node = {k: v for r in reports.values() for k, v in r["summaries"].items()}
         summary.update({n.name: by_node[n.name] for n in nodes})
         for file in sorted({f for r in reports.values() for f in r["files"]}):

@@ -40,6 +40,7 @@ class ParameterChange(FaultScript):
     onset 0 it is built so, otherwise changed in the running FMU."""
 
     node = "plant"
+    on_bus = False  # the node's own parameters
     parameter: ClassVar[str] = ""
     params = {"severity": Param(0.1, "Delta: the parameter becomes X (1 + Delta)", -0.99, 10.0)}
 

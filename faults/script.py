@@ -87,6 +87,9 @@ class FaultScript:
     params: ClassVar[dict[str, Param]] = {}
     #: the period of on_timer in seconds, or None
     timer: ClassVar[float | None] = None
+    #: whether it acts on the frames its node sends and receives (True), or inside the
+    #: node (its parameters: False), which an external node does not let it do
+    on_bus: ClassVar[bool] = True
 
     def __init__(self, **values: float):
         spec = self.spec()

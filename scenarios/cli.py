@@ -50,6 +50,15 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
         "`rbs node NAME`, one container each (external)",
     )
     p.add_argument(
+        "--external",
+        action="append",
+        default=[],
+        metavar="NODE",
+        help="leave NODE out of the testbed: your own ECU, a SIL Kit participant named NODE "
+        "(--bus silkit), sends its DBC messages in its place; repeat for several (adds to "
+        "the scenario's external)",
+    )
+    p.add_argument(
         "--wait",
         type=float,
         default=120.0,
@@ -209,7 +218,8 @@ def _run(args: argparse.Namespace) -> int:
     from scenarios.run import run
 
     scenario = scenario_from(args)
-    bus, external = _bus_of(args)
+    bus, elsewhere = _bus_of(args)
+    _check_external(scenario, args)
     plan = build(scenario)
     folder = RunFolder(args.out or Path("runs") / scenario.name)  # before any long work
     for name in never_fire(plan):
@@ -218,7 +228,7 @@ def _run(args: argparse.Namespace) -> int:
             f"({scenario.duration:g} s): it will never fire",
             file=sys.stderr,
         )
-    if external:
+    if elsewhere:
         silkit = args.bus == "silkit"
         where = f"the SIL Kit registry {bus.registry}" if silkit else f"port {args.port}"
         print(
@@ -245,7 +255,7 @@ def _run(args: argparse.Namespace) -> int:
             progress=lambda k: bar.update(k - bar.n),
             loss=args.loss,
             observers=[*observers, *monitors],
-            external=external,
+            elsewhere=elsewhere,
             startup=args.wait,
             participants=args.participants,
         )
@@ -256,6 +266,15 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_external(scenario, args: argparse.Namespace) -> None:
+    """External nodes need a bus that others can join and that runs at their pace."""
+    if scenario.external and args.bus != "silkit":
+        raise ConfigError(
+            f"external node(s) {', '.join(scenario.external)}: they join a run on --bus silkit "
+            f"(a participant of that name), not on {args.bus}"
+        )
+
+
 def _bus_of(args: argparse.Namespace) -> tuple[BusSpec, bool]:
     """The bus the options name, and whether its nodes are started elsewhere."""
     from cosim.bus import BusSpec
@@ -264,8 +283,8 @@ def _bus_of(args: argparse.Namespace) -> tuple[BusSpec, bool]:
         raise ConfigError(f"--realtime must be positive, got {args.realtime}")
     if not args.wait > 0:
         raise ConfigError(f"--wait must be positive, got {args.wait}")
-    external = args.nodes == "external"
-    if external and args.bus not in (*MULTI_PROCESS, "silkit"):
+    elsewhere = args.nodes == "external"
+    if elsewhere and args.bus not in (*MULTI_PROCESS, "silkit"):
         raise ConfigError(f"--nodes external needs --bus {', '.join(MULTI_PROCESS)} or silkit")
     silkit = args.bus == "silkit"
     for option in ("network", "participants"):
@@ -283,7 +302,7 @@ def _bus_of(args: argparse.Namespace) -> tuple[BusSpec, bool]:
         tx_buffers=args.tx_buffers,
         registry=args.registry if silkit else None,
     )
-    return bus, external
+    return bus, elsewhere
 
 
 def _report(result, scenario, backend: str, db, monitors) -> str:

@@ -206,7 +206,9 @@ def monitoring(scenario: Scenario, bitrate: int | None = DEFAULT_BITRATE, residu
     """What a scenario's monitors compare with (``rbs run --monitor``, ``rbs monitor
     TRACE``): the rate thresholds and, with ``residuals``, the nominal reference and the
     residual thresholds of nominal runs of the scenario as it is (else None, None); what the
-    cache lacks of them is made under one notice."""
+    cache lacks of them is made under one notice. Nominal is the testbed's own nodes, every
+    one: a scenario's external nodes are watched against what ours do."""
+    scenario = scenario.replace(external=[])
     jobs = lacking(scenario, [bitrate], residuals, False if residuals else None)
     with Making(scenario.name, jobs) as making:
         rates = rate_thresholds(scenario, bitrate, making)

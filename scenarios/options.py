@@ -12,13 +12,10 @@ from typing import TYPE_CHECKING
 from cosim.cli import from_env
 from cosim.errors import ConfigError
 from cosim.options import BACKENDS, DEFAULT_PORT
+from scenarios.nodes import NODES  # noqa: F401 - the nodes by name, for the commands
 
 if TYPE_CHECKING:
     from scenarios.scenario import Scenario
-
-#: The nodes of a run by name, in their order: the driver, the six ECUs and the plant
-#: (`scenarios.plan` builds each; the kernel adds the logger).
-NODES = ("driver", "ptc", "bcu", "engine_ecu", "motor1_cu", "motor2_cu", "brake_cu", "plant")
 
 
 def scenario_arguments(p: argparse.ArgumentParser, bus: str = "rbs_local") -> None:
@@ -77,7 +74,13 @@ def scenario_arguments(p: argparse.ArgumentParser, bus: str = "rbs_local") -> No
 
 
 def scenario_from(args: argparse.Namespace) -> Scenario:
-    from scenarios.scenario import check_duration, check_faults, check_seed, load_scenario
+    from scenarios.scenario import (
+        check_duration,
+        check_external,
+        check_faults,
+        check_seed,
+        load_scenario,
+    )
 
     scenario = load_scenario(args.scenario)
     changes: dict = {}
@@ -96,6 +99,10 @@ def scenario_from(args: argparse.Namespace) -> Scenario:
         check_faults(extra, "RBS_FAULTS")
         check_faults(args.fault, "--fault")
         changes["faults"] = [*scenario.faults, *extra, *args.fault]
+    more = getattr(args, "external", None) or []  # rbs run's --external
+    if more:
+        changes["external"] = [*scenario.external, *more]
+        check_external(changes["external"], "--external")
     return scenario.replace(**changes)
 
 

@@ -66,6 +66,11 @@ BUILDERS = {
 }
 
 
+#: Each node's name in the DBC (its BU_), by which an external node's messages are known.
+_CLASSES = (Driver, PowertrainController, BatteryCU, EngineECU, Motor1CU, Motor2CU, BrakeCU)
+DBC_NODES = {c.name: c.dbc_node for c in (*_CLASSES, PlantNode)}
+
+
 @dataclass(frozen=True)
 class RunPlan:
     """Everything one run is. ``built``: every Real plant parameter as the scenario builds
@@ -92,7 +97,17 @@ class RunPlan:
         return BUILDERS[name](self)
 
     def nodes(self) -> list[Node]:
-        return [self.node(name) for name in NODES]
+        """The testbed's nodes of the run: every node but the external ones."""
+        return [self.node(name) for name in NODES if name not in self.scenario.external]
+
+    def external_ids(self) -> dict[tuple[int, bool], str]:
+        """(frame ID, extended) of every message an external node sends, by the DBC: the
+        external node that sends it."""
+        return {
+            (c.frame_id, c.is_extended): name
+            for name in self.scenario.external
+            for c in self.db.sent_by(DBC_NODES[name])
+        }
 
     def scripts(self) -> list[FaultScript]:
         """New fault scripts of the plan, each with its random generator from the run's
@@ -134,6 +149,7 @@ class RunPlan:
             "fmu": self.fmu.name,
             "fmu_sha256": self.fmu_sha256,
             "faults": self.ledger(),
+            **({"external": self.scenario.external} if self.scenario.external else {}),
         }
 
     # -- the plan as a record, and back -----------------------------------------------------
@@ -155,6 +171,7 @@ class RunPlan:
                 "faults": list(s.faults),
                 "source": str(s.source) if s.source else None,
                 "dbc": str(s.dbc),
+                **({"external": list(s.external)} if s.external else {}),
             },
             "dbc": {"name": self.db.name, "text": self.db.text},
             "fmu": {"name": self.fmu.name, "sha256": self.fmu_sha256},
@@ -181,6 +198,8 @@ def build(scenario: Scenario, fmu: Path | None = None) -> RunPlan:
             raise ConfigError(
                 f"fault {script.name}: attaches to node '{script.node}', not in a run"
             )
+        if script.node in scenario.external:
+            _check_external_fault(script)
         for name, value in script.changes(built).items():
             _check_parameter(ranges, name, value, f"fault {script.name}: it makes")
             if script.onset > 0 and not ranges[name][2]:
@@ -197,6 +216,18 @@ def build(scenario: Scenario, fmu: Path | None = None) -> RunPlan:
         Calibration.from_parameters(built),
         {**scenario.parameters, **overrides},
     )
+
+
+def _check_external_fault(script: FaultScript) -> None:
+    """On an external node, a fault acts on the frames it sends, not inside it."""
+    inside = "inside" if not script.on_bus else None
+    if type(script).on_message is not FaultScript.on_message:
+        inside = "on what it receives"
+    if inside:
+        raise ConfigError(
+            f"fault {script.name}: acts {inside} node '{script.node}', which is external: only "
+            "a fault on the frames it sends can act on a node the testbed does not run"
+        )
 
 
 def check(s: Scenario) -> None:
@@ -293,6 +324,7 @@ def scenario_of(record: Mapping[str, Any]) -> Scenario:
         faults=list(s["faults"]),
         source=Path(s["source"]) if s["source"] else None,
         dbc=Path(s["dbc"]),
+        external=list(s.get("external", [])),
     )
 
 

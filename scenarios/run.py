@@ -3,7 +3,7 @@
 `run` takes a scenario (or the plan already built from it), opens its run folder, writes the
 plan (plan.json) and the fault ledger (faults.json) into it, and hands the plan's nodes, the
 fault scripts' hooks and the trace markers to the kernel (`cosim.run.execute`). On a
-multi-process bus the kernel starts `rbs node NAME` for every node, or with ``external``
+multi-process bus the kernel starts `rbs node NAME` for every node, or with ``elsewhere``
 waits for nodes started elsewhere; `serve_node` is the body of such a process.
 """
 
@@ -22,10 +22,12 @@ from cosim.frames import rx_filters
 from cosim.node import Node, NodeContext
 from cosim.run import RunOptions, RunResult, execute
 from cosim.runfolder import RunFolder
+from cosim.standin import Relays
 from cosim.transports.lockstep.carriers import Inline, OnBus
 from cosim.transports.lockstep.channel import Lockstep
 from cosim.transports.lockstep.node_process import Part, serve
 from cosim.transports.lockstep.scheduler import STARTUP
+from scenarios.options import NODES
 from scenarios.plan import RunPlan, build, from_record
 from scenarios.scenario import Scenario
 
@@ -42,13 +44,13 @@ def run(
     progress: Callable[[int], None] | None = None,
     loss: float = 0.0,
     observers: Sequence[Node] = (),
-    external: bool = False,
+    elsewhere: bool = False,
     startup: float = STARTUP,
     participants: str | None = None,
 ) -> RunResult:
     """Runs a scenario's plan in this process, or for a multi-process bus one process per
     node: on the bus's port (and the two above it for control) if it names one, else on
-    free ports. The node processes are spawned here, or with ``external`` started elsewhere
+    free ports. The node processes are spawned here, or with ``elsewhere`` started elsewhere
     (`rbs node NAME`, containers) and waited for; ``startup`` seconds for all to come up.
     ``loss`` drops that share of the lockstep's datagrams, for testing. On SIL Kit,
     ``participants`` groups the nodes (`scenarios.participants`)."""
@@ -69,9 +71,9 @@ def run(
         markers=plan.markers(),
     )
     if bus.interface in MULTI_PROCESS:
-        bus = _multi_process(plan, bus, options, folder, external, loss, startup)
+        bus = _multi_process(plan, bus, options, folder, elsewhere, loss, startup)
     elif bus.interface == SILKIT:
-        _silkit(plan, bus, options, folder, external, startup, participants)
+        _silkit(plan, bus, options, folder, elsewhere, startup, participants)
     ctx = NodeContext(plan.scenario.dt, plan.scenario.seed, plan.db, folder)
     return execute(plan.db, plan.nodes(), ctx, plan.n_ticks, bus, options)
 
@@ -81,7 +83,7 @@ def _multi_process(
     bus: BusSpec,
     options: RunOptions,
     folder: RunFolder | None,
-    external: bool,
+    elsewhere: bool,
     loss: float,
     startup: float,
 ) -> BusSpec:
@@ -89,13 +91,13 @@ def _multi_process(
     its node processes start; returns the bus on the run's data port."""
     if folder is None:
         raise ConfigError(f"a run on {bus.interface} needs a run folder")
-    if external and not bus.port:
+    if elsewhere and not bus.port:
         raise ConfigError("nodes started elsewhere need the run's port")
     port = bus.port or free_port()
-    options.lockstep = Lockstep(port=port + 1, loopback=not external, loss=loss)
+    options.lockstep = Lockstep(port=port + 1, loopback=not elsewhere, loss=loss)
     options.startup = startup
     options.plan = _nodes_plan(plan, folder, bus)
-    if not external:  # else the nodes are started elsewhere: the scheduler waits
+    if not elsewhere:  # else the nodes are started elsewhere: the scheduler waits
         options.spawn = _spawn(port, loss)
     return replace(bus, port=port)
 
@@ -109,18 +111,20 @@ def _nodes_plan(plan: RunPlan, folder: RunFolder, bus: BusSpec) -> dict:
     }
 
 
-def _silkit(plan, bus, options, folder, external, startup, participants) -> None:
+def _silkit(plan, bus, options, folder, elsewhere, startup, participants) -> None:
     """The groups of a run on SIL Kit and how their processes start."""
     from scenarios.participants import DEFAULT, groups
 
     if folder is None:
         raise ConfigError("a run on silkit needs a run folder")
-    if external and not bus.registry:
+    if elsewhere and not bus.registry:
         raise ConfigError("participants started elsewhere need the run's --registry")
-    options.participants = groups(participants or DEFAULT)
+    ours = [n for n in NODES if n not in plan.scenario.external]
+    options.participants = groups(participants or DEFAULT, ours)
+    options.external = plan.external_ids()
     options.startup = startup
     options.plan = _nodes_plan(plan, folder, bus)
-    if not external:
+    if not elsewhere:
         parent = os.getpid()
         options.spawn = lambda group, index, run: [
             *(sys.executable, "-m", "cosim.cli", "node", group, "--bus", SILKIT),
@@ -188,7 +192,16 @@ def serve_group(group: str, registry: str, wait: float = 120.0, quiet: bool = Fa
     ends."""
     from cosim.transports.silkit.member import serve as serve_silkit
 
-    serve_silkit(group, registry, lambda record, name: prepare(name, 0)(record), wait, quiet)
+    def relays(record: dict) -> Relays:
+        plan = from_record(record)
+        hooks = {n: h for n, h in plan.hooks().items() if n in plan.scenario.external}
+        folder = RunFolder(record["folder"], join=True)
+        ctx = NodeContext(plan.scenario.dt, plan.scenario.seed, plan.db, folder)
+        return Relays(plan.db, ctx, plan.external_ids(), hooks)
+
+    serve_silkit(
+        group, registry, lambda record, name: prepare(name, 0)(record), wait, quiet, relays
+    )
 
 
 def free_port() -> int:

@@ -11,6 +11,7 @@
     max_speed = 70.0          # m/s: a cycle faster than this is refused
 
     faults = ["F9:onset=100"] # faults of Table 2 by name, with parameters (`rbs faults`)
+    external = ["bcu"]        # nodes left out: your own ECU sends their messages
 
     [parameters]              # plant FMU parameters, by name
     battery_soc_init = 0.6
@@ -29,6 +30,7 @@ from typing import Any
 from cosim.errors import ConfigError
 from faults.catalog import make
 from scenarios.cycles import Cycle, load_cycle
+from scenarios.nodes import NODES
 
 SCENARIO_DIR = Path(__file__).resolve().parent
 #: The longest run: ten days of simulated time, in seconds.
@@ -48,6 +50,7 @@ FIELDS = {
     "grade",
     "parameters",
     "faults",
+    "external",
     "dbc",
 }
 
@@ -67,6 +70,8 @@ class Scenario:
     faults: list[str] = field(default_factory=list)  # NAME[:param=value,...], see rbs faults
     source: Path | None = None
     dbc: Path = VEHICLE_DBC
+    #: nodes the testbed leaves out: whatever sends their DBC messages takes their place
+    external: list[str] = field(default_factory=list)
 
     @property
     def n_ticks(self) -> int:
@@ -79,6 +84,8 @@ class Scenario:
         d["cycle"] = self.cycle.name
         d["source"] = str(self.source) if self.source else None
         d["dbc"] = str(self.dbc)
+        if not self.external:
+            del d["external"]  # a run of the testbed's nodes alone is recorded as before
         return d
 
     def replace(self, **changes) -> Scenario:
@@ -100,6 +107,15 @@ def check_faults(specs: list[str], where: str) -> None:
             make(spec)
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from None
+
+
+def check_external(names: list[str], where: str) -> None:
+    """External nodes are nodes of a run, each named once."""
+    for i, name in enumerate(names):
+        if name not in NODES:
+            raise ConfigError(f"{where}: no node '{name}'; nodes: {', '.join(NODES)}")
+        if name in names[:i]:
+            raise ConfigError(f"{where}: node '{name}' is named twice")
 
 
 def builtin_scenarios() -> list[str]:
@@ -139,6 +155,10 @@ def load_scenario(spec: str | Path) -> Scenario:
             f'{path}: field \'faults\': must be a list of fault names, as "F9" or "F9:onset=100"'
         )
     check_faults(faults, f"{path}: field 'faults'")
+    external = data.get("external", [])
+    if not isinstance(external, list) or not all(isinstance(n, str) for n in external):
+        raise ConfigError(f"{path}: field 'external': must be a list of node names, as \"bcu\"")
+    check_external(external, f"{path}: field 'external'")
     noise = data.get("noise", True)
     if not isinstance(noise, bool):
         raise ConfigError(f"{path}: field 'noise': must be true or false, got {noise!r}")
@@ -160,6 +180,7 @@ def load_scenario(spec: str | Path) -> Scenario:
         faults=faults,
         source=path,
         dbc=_dbc(path, data.get("dbc")),
+        external=external,
     )
 
 

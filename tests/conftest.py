@@ -45,3 +45,16 @@ def silkit():
         return install.find() or install.install(report=lambda text: None)
     except RbsError as exc:
         pytest.skip(f"no SIL Kit here and none could be fetched: {exc}")
+
+
+@pytest.fixture(scope="session")
+def silkit_py(silkit):
+    """A CPython >= 3.12 with PyPI's silkit-py (SIL Kit's own Python binding, wheels for 3.12
+    and newer only) and this environment's cantools: where a user's own SIL Kit participant
+    runs (`tests/external/`). Made once, in the cache."""
+    from external.venv import silkit_python
+
+    python, why = silkit_python()
+    if python is None:
+        pytest.skip(why)
+    return python

@@ -6,7 +6,7 @@ Two of the paper's tests (Section III.B) and a freshness check:
 - alive counter: each frame's counter must be the previous one plus one (modulo 256): a
   jump says frames were lost, a repeat or a step back says old or repeated data (one alarm
   a message a window; a counter is read as the whole byte it fills, as the DBC's do);
-- timeout: a message silent for more than three of its cycles.
+- timeout: a message silent for more than three of its cycles (or never heard for as long).
 
 Each alarm carries the time, the test and the message. With a run folder it writes
 ``alarms.json`` and ``rates.parquet`` (every window's count of every message). The residual
@@ -103,6 +103,8 @@ class BusMonitor(Node):
         self.arrived: dict[str, float] = {}  # the timestamp of each message's latest frame
         self.late: dict[str, float] = {}  # the most a frame came after its cycle, s
         self.joined: int | None = None  # the first tick stepped
+        self.once: set[str] = set()  # the messages heard at least once
+        self.first: int | None = None  # the tick of the first frame heard
 
     def on_frame(self, tick: int, frame: can.Message, values) -> None:
         stream = (self._ext if frame.is_extended_id else self._std).get(frame.arbitration_id)
@@ -111,6 +113,9 @@ class BusMonitor(Node):
         if stream is None:
             return
         stream.count += 1
+        self.once.add(stream.name)
+        if self.first is None:
+            self.first = tick
         data = frame.data
         if stream.byte is None or len(data) < stream.length:
             return
@@ -161,12 +166,18 @@ class BusMonitor(Node):
             self._close_window(t, whole=k - self.per_window >= self.joined)
         if self.thresholds is not None and k % TIMEOUT_EVERY == 0:
             for name, cycle in self.cycles:
-                if not rx.received(name):
+                if name in self.once:
+                    if not rx.received(name):
+                        continue
+                    age, heard = rx.age(name), "silent"
+                elif self.first is not None:  # never heard since the bus was first heard
+                    age, heard = (k - self.first) * self.dt, "never heard"
+                else:
                     continue
-                if rx.age(name) > TIMEOUT_CYCLES * cycle + 1e-9:
+                if age > TIMEOUT_CYCLES * cycle + 1e-9:
                     if name not in self.silent:
                         self.silent.add(name)
-                        self._alarm(t, "timeout", name, f"silent for {rx.age(name):.2f} s")
+                        self._alarm(t, "timeout", name, f"{heard} for {age:.2f} s")
                 else:
                     self.silent.discard(name)
         return {}

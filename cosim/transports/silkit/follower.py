@@ -54,7 +54,7 @@ class SilKitFollower:
         self.network = network
         self._plans: deque[bytes] = deque()
         self.part.subscribe(PLAN_TOPIC, self._plans.append)
-        self._frames: deque[tuple[int, int, can.Message]] = deque()  # (tick, sender, frame)
+        self._frames: deque[tuple[int, Any, can.Message]] = deque()  # (tick, sender, frame)
         self._stopped: float | None = None
         self._watch_system()
         self.run: int | None = None  # the run's tag, once its plan came
@@ -62,7 +62,7 @@ class SilKitFollower:
         self.foreign: list[can.Message] = []
         self.next: int | None = None
         self.newest = -1
-        self.latest: dict[int, int] = {}  # each sender's newest tick
+        self.latest: dict[Any, int] = {}  # each sender's newest tick
         self.came: dict[int, float] = {}  # when a tick's first frame came (wall time)
         self.lost = 0
         self.heard: float | None = None
@@ -83,12 +83,17 @@ class SilKitFollower:
         record = decode(self._plans[-1])
         self.dt, tag = record["dt"], record["tag"]
         step = round(self.dt * 1e9)
+        external = {(i, x): node for i, x, node in record.get("external", [])}
 
         def on_frame(_ctx, _controller, event) -> None:
             e = event.contents
             f = e.frame.contents
             tick = e.timestamp // step
-            self._frames.append((tick, f.vcid if f.af == tag else -1, message(f, tick * self.dt)))
+            if f.af == tag:
+                sender: int | str | None = f.vcid
+            else:  # an external node's (each a sender of its own), else foreign
+                sender = None if f.af else external.get((f.id, bool(f.flags & capi.FLAG_IDE)))
+            self._frames.append((tick, sender, message(f, tick * self.dt)))
 
         self.part.open_can(self.network, self.dt, tag, receive=False)
         self.part.listen(on_frame)
@@ -104,7 +109,7 @@ class SilKitFollower:
         while self._frames:
             tick, sender, frame = self._frames.popleft()
             self.heard = time.monotonic()
-            if sender < 0:
+            if sender is None:
                 self.foreign.append(frame)
                 continue
             self.latest[sender] = max(self.latest.get(sender, -1), tick)

@@ -37,8 +37,11 @@ def serve(
     prepare: Callable[[dict, str], Part],
     wait: float = 120.0,
     quiet: bool = False,
+    relays: Callable[[dict], Callable[[int, list], list] | None] = lambda record: None,
 ) -> None:
-    """Runs the nodes of participant ``group`` in the run on ``registry``, until it ends."""
+    """Runs the nodes of participant ``group`` in the run on ``registry``, until it ends.
+    ``relays(record)``: what the frames of a tick go through as they come in (the faults on
+    the run's external nodes, `cosim.standin.Relays`), or None."""
     lib = capi.load(need().library)
     part = join(lib, group, registry, wait)
     try:
@@ -48,6 +51,7 @@ def serve(
             known = ", ".join(record.get("participants", {})) or "none"
             raise SimulationError(f"the run has no participant '{group}' (its groups: {known})")
         parts = [prepare(record, name) for name in nodes]
+        part.relay = relays(record) or None
         _run(lib, part, record, parts)
     finally:
         part.close()
@@ -79,7 +83,8 @@ def _run(lib: capi.Library, part: Participant, record: dict, parts: list[Part]) 
     group = _Dispatched.of(parts) or _Listed(parts)
     report = part.publisher(REPORT_TOPIC)
     sender = list(record["participants"]).index(part.name) + 1
-    part.open_can(record["bus"]["channel"], ctx.dt, record["tag"], sender=sender)
+    external = {(i, x): node for i, x, node in record.get("external", [])}
+    part.open_can(record["bus"]["channel"], ctx.dt, record["tag"], sender=sender, external=external)
     _watch_run(lib, part)
 
     def step(k: int) -> None:

@@ -21,7 +21,7 @@ import ctypes as C
 import os
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import can
 
@@ -82,6 +82,8 @@ class Participant:
         self.state = 0
         self.inbox: dict[int, list[can.Message]] = {}
         self.taken = -1
+        #: what a tick's frames go through as they are taken (`cosim.standin.Relays`)
+        self.relay: Callable[[int, list], list] | None = None
         try:
             lib.Participant_Create(
                 C.byref(self.handle), configuration(lib), name.encode(), registry.encode()
@@ -102,7 +104,13 @@ class Participant:
     # -- the CAN controller -----------------------------------------------------------------
 
     def open_can(
-        self, network: str, dt: float, tag: int, receive: bool = True, sender: int = 0
+        self,
+        network: str,
+        dt: float,
+        tag: int,
+        receive: bool = True,
+        sender: int = 0,
+        external: Mapping[tuple[int, bool], str] | None = None,
     ) -> None:
         """The CAN controller on ``network``, whose frames are taken by ticks of ``dt``
         seconds; frames received go to the inbox. ``tag`` marks the run's frames: the
@@ -112,9 +120,13 @@ class Participant:
         not in the run, and is counted (``foreign``), never delivered. ``sender`` (1..255, the
         participant's number in the run) goes in the virtual CAN network ID of each frame
         (CAN XL's too): a listener knows by it when a sender is past a tick
-        (`cosim.transports.silkit.follower`)."""
+        (`cosim.transports.silkit.follower`). ``external``: the frames of the run's external
+        nodes, (ID, extended): node, which come from participants that are not ours, with no
+        tag; they are taken in as the run's and counted by node (``heard``)."""
         self.network, self.dt, self.step_ns = network, dt, round(dt * 1e9)
         self.tag, self.foreign = tag, 0
+        self.external = dict(external or {})
+        self.heard = dict.fromkeys(self.external.values(), 0)
         self.can = capi.handle()
         self.lib.CanController_Create(C.byref(self.can), self.handle, b"CAN", self.network.encode())
         if receive:
@@ -137,8 +149,11 @@ class Participant:
         e = event.contents
         f = e.frame.contents
         if f.af != self.tag:
-            self.foreign += 1
-            return
+            node = self.external.get((f.id, bool(f.flags & capi.FLAG_IDE))) if not f.af else None
+            if node is None:
+                self.foreign += 1
+                return
+            self.heard[node] += 1
         tick = e.timestamp // self.step_ns
         if tick <= self.taken:  # SIL Kit's ordering says never: were it so, the run is wrong
             self.fail(self._late(tick, f.id))
@@ -173,7 +188,8 @@ class Participant:
         old = min(self.inbox, default=tick)
         if old < tick:  # none, by SIL Kit's ordering
             raise self._late(old, self.inbox[old][0].arbitration_id)
-        return canonical(self.inbox.pop(tick, []))
+        frames = self.inbox.pop(tick, [])
+        return canonical(self.relay(tick, frames) if self.relay else frames)
 
     def _late(self, tick: int, ident: int) -> SimulationError:
         return SimulationError(

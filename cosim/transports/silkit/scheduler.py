@@ -3,7 +3,9 @@ named), the system controller's part, and the run's own participant, ``rbs``, wh
 the logger and the observers and ends the run.
 
 1. ``rbs`` joins the registry, sets SIL Kit's workflow (the required participants: itself
-   and every group of nodes), publishes the run's plan on ``rbs/plan`` (kept for those who
+   and every group of nodes, and the run's external nodes: participants of someone else's
+   named after the node, whose untagged frames of the node's DBC messages are the run's),
+   publishes the run's plan on ``rbs/plan`` (kept for those who
    join later) and starts the group processes (or waits for groups started elsewhere).
 2. SIL Kit's coordinated lifecycle starts the run once every required participant is
    there; each steps at the run's tick, in SIL Kit's virtual time.
@@ -11,7 +13,8 @@ the logger and the observers and ends the run.
    wrote) on ``rbs/report``; ``rbs`` has them by its step after that, and stops the run.
 
 Nothing waits forever or outlives its run: a group process that dies, a participant that
-leaves or reports an error, or one that never comes (``startup`` seconds) is named in one
+leaves or reports an error, one that never comes (``startup`` seconds), or a run that stops
+stepping (``STALL`` seconds on one tick: an external participant that hangs) is named in one
 line, the run aborted (SIL Kit's AbortSimulation) and the run folder left incomplete.
 """
 
@@ -26,7 +29,7 @@ import subprocess
 import sys
 import time
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 from cosim.errors import SimulationError
 from cosim.lockstep import Pacer
@@ -44,6 +47,7 @@ from cosim.transports.silkit.registry import Registry
 
 RUN = "rbs"  # the run's own participant
 REGISTRY_ENV = "RBS_REGISTRY"  # how a spawned group learns the registry
+STALL = 10.0  # s on one tick before the run ends: someone stopped stepping
 DEATH_GRACE = 1.0  # s a dead group's own report of why is waited for
 
 
@@ -61,8 +65,10 @@ def decode(blob: bytes) -> dict:
 class Watch:
     """What the run's participant hears of the others: their states, who left."""
 
-    def __init__(self, lib: capi.Library, part: Participant, names: Sequence[str]):
-        self.names, self.part = list(names), part
+    def __init__(
+        self, lib: capi.Library, part: Participant, names: Sequence[str], outside: Sequence[str]
+    ):
+        self.names, self.part, self.outside = list(names), part, list(outside)
         self.states: dict[str, int] = {}
         self.problem: str | None = None
         self.finished = False
@@ -80,8 +86,12 @@ class Watch:
         s = status.contents
         self.states[who] = s.state
         if who in self.names and s.state == capi.ERROR and self.problem is None:
+            named = f"'{who}'" + (" (external)" if who in self.outside else "")
             reason = (s.enter_reason or b"").decode(errors="replace")
-            self.problem = f"participant '{who}' failed: {reason}"
+            if reason == "Connection Lost":  # SIL Kit's word for a participant gone
+                self.problem = f"participant {named} is gone: its connection was lost"
+            else:
+                self.problem = f"participant {named} failed: {reason}"
 
     def _left(self, _ctx, _monitor, info) -> None:
         who = (info.contents.participant_name or b"").decode(errors="replace")
@@ -111,10 +121,13 @@ class SilKitRun:
         dt: float,
         spawn: Callable[[str, int], list[str]] | None,
         startup: float,
+        external: Mapping[tuple[int, bool], str] | None = None,
     ):
         self.lib = capi.load(need().library)
         self.groups, self.dt, self.spawn, self.startup = list(groups), dt, spawn, startup
-        self.names = [RUN, *(g for g, _ in self.groups)]
+        external = dict(external or {})
+        self.outside = list(dict.fromkeys(external.values()))  # the external nodes
+        self.names = [RUN, *(g for g, _ in self.groups), *self.outside]
         self.registry = Registry(self.lib) if registry is None else None
         self.uri = registry or self.registry.uri
         self.procs: list[tuple[str, subprocess.Popen]] = []
@@ -123,13 +136,16 @@ class SilKitRun:
         self.tick = -1
         self.part = Participant(self.lib, RUN, self.uri)
         self._controller(self.names)
-        self.watch = Watch(self.lib, self.part, self.names)
+        self.watch = Watch(self.lib, self.part, self.names, self.outside)
         self.tag = random.SystemRandom().getrandbits(32) | 1  # the run's frames (participant)
         groups = {g: list(n) for g, n in self.groups}
         plan = {**record, "participants": groups, "tag": self.tag, "dt": dt}
+        plan["external"] = [[i, x, node] for (i, x), node in external.items()]
         self.part.publisher(PLAN_TOPIC, history=1)(encode(plan))
         self.part.subscribe(REPORT_TOPIC, self._report)
-        self.part.open_can(network, dt, self.tag, sender=RUN_SENDER)
+        self.part.open_can(network, dt, self.tag, sender=RUN_SENDER, external=external)
+        self.moved = (time.monotonic(), -1)  # (when the tick last changed, that tick)
+        self.realtime: float | None = None
 
     def _controller(self, names: Sequence[str]) -> None:
         controller = capi.handle()
@@ -150,7 +166,7 @@ class SilKitRun:
 
     def run(self, local: Sequence[NodeRuntime], n_ticks: int, realtime, progress) -> dict:
         """Ticks 0 .. n_ticks-1 and the last receive phase; the nodes' reports by group."""
-        part = self.part
+        part, self.realtime = self.part, realtime
         clocks: list = []  # the pacer and the pace watch, from the first tick on
 
         def step(k: int) -> None:
@@ -184,6 +200,12 @@ class SilKitRun:
 
         part.lifecycle(step)
         part.start()
+        if self.outside:
+            _stderr(
+                f"waiting up to {self.startup:g} s for the external participant(s) "
+                f"{', '.join(self.outside)} on the SIL Kit registry {self.uri}, network "
+                f"{part.network}"
+            )
         self._spawn()
         self.began = time.monotonic()
         part.wait(self._watch)
@@ -215,12 +237,29 @@ class SilKitRun:
                 self.abort(f"participant '{group}' died ({how}) {at}")
         if self.watch.problem is not None and not self.dead:
             self.abort(self.watch.problem)
-        if self.tick < 0 and time.monotonic() - self.began > self.startup:
-            missing = ", ".join(self.watch.missing()) or "-"
+        if self.tick < 0 and now - self.began > self.startup:
+            missing = self.watch.missing()
+            mine = [n for n in missing if n not in self.outside]
+            theirs = [f"{n} (external)" for n in missing if n in self.outside]
             self.abort(
-                f"participant(s) {missing} did not come up in {self.startup:g} s (started? "
-                f"on the SIL Kit registry {self.uri}?)"
+                f"participant(s) {', '.join(mine + theirs) or '-'} did not come up in "
+                f"{self.startup:g} s (started? on the SIL Kit registry {self.uri}?)"
             )
+        self._stalled(now)
+
+    def _stalled(self, now: float) -> None:
+        """A participant that stops stepping holds every other one (SIL Kit's time
+        synchronisation): past ``STALL`` seconds on one tick, the run ends naming the
+        external ones, which the testbed cannot see into."""
+        if self.tick != self.moved[1]:
+            self.moved = (now, self.tick)
+        elif self.tick >= 0 and now - self.moved[0] > STALL + self.dt / (self.realtime or 1e9):
+            who = (
+                f"external participant(s) {', '.join(self.outside)} stopped stepping"
+                if self.outside
+                else "a participant stopped stepping"
+            )
+            self.abort(f"no tick for {STALL:g} s after tick {self.tick}: {who}")
 
     def abort(self, why: str) -> None:
         """Stops every participant (SIL Kit's AbortSimulation) and raises ``why``."""

@@ -1,0 +1,195 @@
+"""Your own ECU in the loop (``--external NODE``): a node the testbed leaves out, whose
+messages someone else's participant sends. On SIL Kit, a BCU written with SIL Kit's own
+Python binding (tests/external/silkit_bcu.py, none of the testbed's code) takes the BCU's
+place bit for bit; one that sends nothing, never comes, dies or hangs is named."""
+
+import json
+import subprocess
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+from support import rbs_cmd
+from test_backends import frames
+from test_silkit import in_process, registry
+
+from scenarios.plan import build
+from scenarios.scenario import load_scenario
+
+BCU = Path(__file__).resolve().parent / "external" / "silkit_bcu.py"
+DBC = Path(__file__).resolve().parent.parent / "dbc" / "rbs.dbc"
+
+
+def with_bcu(silkit, silkit_py, tmp_path, run_args, bcu_args=(), timeout=300):
+    """``rbs run profile1 --bus silkit --external bcu RUN_ARGS`` beside the test's BCU on a
+    registry of the test's; (the run, the BCU) as completed processes."""
+    cal = build(load_scenario("profile1")).calibration
+    reg = registry(silkit)
+    try:
+        bcu = subprocess.Popen(
+            [
+                *(silkit_py, str(BCU), "--registry", reg.uri, "--dbc", str(DBC)),
+                *("--soc", repr(cal.battery_soc_init), "--capacity", repr(cal.battery_capacity)),
+                *bcu_args,
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        try:
+            args = ("--bus", "silkit", "--registry", reg.uri, "--external", "bcu", *run_args)
+            run = subprocess.run(
+                rbs_cmd("run", "profile1", *args, "--out", str(tmp_path / "run")),
+                capture_output=True,
+                text=True,
+                timeout=timeout,
+            )
+        finally:
+            try:
+                out, _ = bcu.communicate(timeout=5)
+            except subprocess.TimeoutExpired:
+                bcu.kill()
+                out, _ = bcu.communicate()
+    finally:
+        reg.close()
+    return run, subprocess.CompletedProcess(bcu.args, bcu.returncode, out, "")
+
+
+@pytest.mark.slow
+def test_a_bcu_on_sil_kits_own_api_takes_the_bcus_place_bit_for_bit(silkit, silkit_py, tmp_path):
+    args = ("--duration", "20", "--fault", "F12:onset=5", "--trace")  # F12: on the BCU's frames
+    run, bcu = with_bcu(silkit, silkit_py, tmp_path, args)
+    assert run.returncode == 0, run.stderr
+    assert bcu.returncode == 0 and "Shutdown" in bcu.stdout, bcu.stdout
+    ours, local = tmp_path / "run", in_process(tmp_path / "local", 20.0, "F12:onset=5")
+    assert pq.read_table(ours / "signals.parquet").equals(pq.read_table(local / "signals.parquet"))
+    assert frames(ours) == frames(local)
+    manifest = json.loads((ours / "manifest.json").read_text())
+    assert manifest["complete"] is True and manifest["external"] == ["bcu"]
+    assert manifest["summary"]["silkit"]["external_frames"] == {"bcu": 201}  # its own, 10 Hz
+    assert "bcu" not in manifest["summary"]  # not ours
+    mine = json.loads((local / "manifest.json").read_text())["summary"]
+    nodes = set(mine) - {"pace", "bus", "bcu"}
+    assert {n: manifest["summary"][n] for n in nodes} == {n: mine[n] for n in nodes}
+    plan = json.loads((ours / "plan.json").read_text())
+    assert plan["scenario"]["external"] == ["bcu"]
+
+
+@pytest.mark.slow
+def test_a_bcu_that_sends_nothing_has_the_monitor_raise_its_timeout(silkit, silkit_py, tmp_path):
+    args = ("--duration", "10", "--monitor")
+    run, _ = with_bcu(silkit, silkit_py, tmp_path, args, ("--silent",))
+    assert run.returncode == 0, run.stderr
+    assert "timeout   BattParam_ECU            never heard for 0.3" in run.stdout
+    assert "rate_low  BattParam_ECU" in run.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "bcu_args, says",
+    [
+        (("--die-at", "2"), "rbs run: error: participant 'bcu' (external) is gone: its connection"),
+        (
+            ("--hang-at", "2"),
+            "rbs run: error: no tick for 10 s after tick 200: external participant(s) bcu "
+            "stopped stepping",
+        ),
+    ],
+    ids=["dies", "hangs"],
+)
+def test_an_external_node_that_goes_silent_is_named(silkit, silkit_py, tmp_path, bcu_args, says):
+    run, _ = with_bcu(silkit, silkit_py, tmp_path, ("--duration", "60"), bcu_args, timeout=60)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines()[-1].startswith(says), run.stderr
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert manifest["complete"] is False
+
+
+@pytest.mark.slow
+def test_an_external_node_that_never_comes_is_named(silkit, tmp_path):
+    reg = registry(silkit)
+    try:
+        args = ("--bus", "silkit", "--registry", reg.uri, "--external", "bcu", "--wait", "3")
+        done = subprocess.run(
+            rbs_cmd("run", "profile1", *args, "--out", str(tmp_path)),
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        reg.close()
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines()[-1] == (
+        f"rbs run: error: participant(s) bcu (external) did not come up in 3 s (started? on "
+        f"the SIL Kit registry {reg.uri}?)"
+    )
+    assert f"for the external participant(s) bcu on the SIL Kit registry {reg.uri}" in done.stderr
+
+
+ON_RX = """from faults.script import FaultScript
+class Deaf(FaultScript):
+    name, node, description = 'deaf', 'bcu', 'drops what the BCU receives'
+    def on_message(self, name, frame):
+        return None
+"""
+
+
+@pytest.mark.parametrize(
+    "args, says",
+    [
+        (
+            ("--external", "bcu"),
+            "external node(s) bcu: they join a run on --bus silkit (a participant of that "
+            "name), not on rbs_local",
+        ),
+        (
+            ("--bus", "silkit", "--external", "plant", "--fault", "F14"),
+            "fault F14: acts inside node 'plant', which is external: only a fault on the "
+            "frames it sends can act on a node the testbed does not run",
+        ),
+        (
+            ("--bus", "silkit", "--external", "bcu", "--fault", "{script}"),
+            "fault deaf: acts on what it receives node 'bcu', which is external: only a fault "
+            "on the frames it sends can act on a node the testbed does not run",
+        ),
+        (("--bus", "silkit", "--external", "bms"), "--external: no node 'bms'; nodes: driver"),
+        (
+            ("--bus", "silkit", "--external", "bcu", "--external", "bcu"),
+            "--external: node 'bcu' is named twice",
+        ),
+    ],
+    ids=["not-silkit", "parameter-fault", "rx-fault", "no-node", "twice"],
+)
+def test_what_an_external_node_cannot_be_is_refused_in_one_line(args, says, tmp_path):
+    script = tmp_path / "deaf.py"
+    script.write_text(ON_RX)
+    args = tuple(a.format(script=script) for a in args)
+    done = subprocess.run(
+        rbs_cmd("run", "profile1", "--duration", "5", *args, "--out", str(tmp_path / "run")),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines()[-1].startswith(f"rbs run: error: {says}")
+    assert not (tmp_path / "run").exists()  # refused before the run folder
+
+
+def test_a_scenario_file_names_its_external_nodes(tmp_path):
+    good = tmp_path / "mine.toml"
+    good.write_text('cycle = "profile1"\nduration = 5.0\nexternal = ["bcu", "ptc"]\n')
+    plan = build(load_scenario(good))
+    assert [n.name for n in plan.nodes()] == [
+        "driver", "engine_ecu", "motor1_cu", "motor2_cu", "brake_cu", "plant"
+    ]  # fmt: skip
+    assert plan.external_ids()[(2, False)] == "bcu"  # BattParam_ECU, by the DBC's BO_ ... BCU
+    assert set(plan.external_ids().values()) == {"bcu", "ptc"}
+    assert plan.describe()["external"] == ["bcu", "ptc"]
+    bad = tmp_path / "bad.toml"
+    bad.write_text('cycle = "profile1"\nexternal = "bcu"\n')
+    done = subprocess.run(rbs_cmd("run", str(bad)), capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines()[-1] == (
+        f"rbs run: error: {bad}: field 'external': must be a list of node names, as \"bcu\""
+    )
+    assert "external" not in build(load_scenario("profile1")).record()["scenario"]
