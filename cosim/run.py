@@ -12,6 +12,7 @@ versions, every file and the summary of every node.
 from __future__ import annotations
 
 import contextlib
+import os
 import platform
 import sys
 import time
@@ -26,6 +27,7 @@ from cosim.bus import DEFAULT_PORT, MULTI_PROCESS, SILKIT, BusSpec
 from cosim.codec import Database
 from cosim.errors import ConfigError
 from cosim.frames import rx_filters
+from cosim.gateway import WALL_CLOCK, Bridge, Gateway
 from cosim.lockstep import run_in_process
 from cosim.node import Hook, Node, NodeContext
 from cosim.recorder import Recorder
@@ -99,6 +101,13 @@ def execute(
     a multi-process one."""
     o = options or RunOptions()
     record = {**o.record, "backend": bus.interface, "bitrate": bus.bitrate}  # None: ideal
+    if o.external and bus.interface in WALL_CLOCK:
+        record["paced_by_the_wall_clock"] = {
+            "realtime": o.realtime,
+            "reproducible": False,
+            "why": "the external nodes' frames are taken in the tick they arrive in, by the "
+            "wall clock: another run gives other ticks",
+        }
     folder = o.folder
     wire = TimedBus(bus.bitrate, ctx.dt, bus.tx_buffers) if bus.bitrate else None
     traces = _open_traces(folder, formats(o.trace)) if o.trace else []
@@ -132,16 +141,23 @@ def _run(
     wire: TimedBus | None,
 ) -> dict:
     """The run itself; returns the summary of the bus and of every node."""
+    if o.external and bus.interface in WALL_CLOCK:
+        return _run_gateway(db, nodes, local, ctx, n_ticks, bus, o, wire)
     if bus.interface in MULTI_PROCESS:
         return _run_processes(db, nodes, local, ctx, n_ticks, bus, o)
     if bus.interface == SILKIT:
         return _run_silkit(db, nodes, local, ctx, n_ticks, bus, o)
-    buses = [bus.open(rx_filters(db, node.rx)) for node in [*nodes, *local]]
+    return _run_local(db, [*nodes, *local], ctx, n_ticks, bus, o, wire, o.hooks)
+
+
+def _run_local(db, nodes, ctx, n_ticks, bus, o, wire, hooks) -> dict:
+    """Every node in this process, on the in-process bus ``bus``."""
+    buses = [bus.open(rx_filters(db, node.rx)) for node in nodes]
     try:
         ports = buses if wire is None else [wire.controller(b) for b in buses]
         runtimes = [
-            NodeRuntime(n, db, p, ctx.dt, hooks=o.hooks.get(n.name, ()))
-            for n, p in zip([*nodes, *local], ports, strict=True)
+            NodeRuntime(n, db, p, ctx.dt, hooks=hooks.get(n.name, ()))
+            for n, p in zip(nodes, ports, strict=True)
         ]
         for rt in runtimes:
             rt.start(ctx)
@@ -152,6 +168,28 @@ def _run(
     finally:
         for b in buses:
             b.shutdown()
+
+
+def _run_gateway(db, nodes, local, ctx, n_ticks, bus, o, wire) -> dict:
+    """The testbed's nodes in this process, bridged to the real bus that the external nodes
+    are on, by the wall clock (`cosim.gateway`)."""
+    if not o.realtime:
+        raise ConfigError(f"external nodes on {bus.interface} need --realtime: their pace")
+    real = bus.open()
+    try:
+        rx = [c.name for c in db.codecs if (c.frame_id, c.is_extended) not in o.external]
+        relay = Relays(db, ctx, o.external, o.hooks) or None
+        gateway = Gateway(db, real, o.external, rx, relay, o.realtime, _stderr)
+        hooks = {**o.hooks, gateway.name: [Bridge(gateway)]}
+        inside = BusSpec("rbs_local", f"gateway-{os.getpid()}-{id(gateway)}", bitrate=bus.bitrate)
+        summary = _run_local(db, [*nodes, gateway, *local], ctx, n_ticks, inside, o, wire, hooks)
+        return {"pace": gateway.pace_summary(n_ticks), **summary}
+    finally:
+        real.shutdown()
+
+
+def _stderr(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
 
 
 def _run_processes(

@@ -54,9 +54,10 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="NODE",
-        help="leave NODE out of the testbed: your own ECU, a SIL Kit participant named NODE "
-        "(--bus silkit), sends its DBC messages in its place; repeat for several (adds to "
-        "the scenario's external)",
+        help="leave NODE out of the testbed: your own ECU sends its DBC messages in its "
+        "place, as a SIL Kit participant named NODE (--bus silkit), or on a real bus by the "
+        "wall clock (--bus socketcan or udp_multicast, with --realtime); repeat for several "
+        "(adds to the scenario's external)",
     )
     p.add_argument(
         "--wait",
@@ -215,11 +216,11 @@ def _run(args: argparse.Namespace) -> int:
     from cosim.runfolder import RunFolder
     from cosim.traces import formats
     from scenarios.plan import build, never_fire
-    from scenarios.run import run
+    from scenarios.run import check_external, run
 
     scenario = scenario_from(args)
     bus, elsewhere = _bus_of(args)
-    _check_external(scenario, args)
+    check_external(scenario.external, args.bus, args.realtime, elsewhere)
     plan = build(scenario)
     folder = RunFolder(args.out or Path("runs") / scenario.name)  # before any long work
     for name in never_fire(plan):
@@ -264,15 +265,6 @@ def _run(args: argparse.Namespace) -> int:
     print(_report(result, scenario, args.bus, plan.db, monitors))
     print(f"wrote {folder.path}")
     return 0
-
-
-def _check_external(scenario, args: argparse.Namespace) -> None:
-    """External nodes need a bus that others can join and that runs at their pace."""
-    if scenario.external and args.bus != "silkit":
-        raise ConfigError(
-            f"external node(s) {', '.join(scenario.external)}: they join a run on --bus silkit "
-            f"(a participant of that name), not on {args.bus}"
-        )
 
 
 def _bus_of(args: argparse.Namespace) -> tuple[BusSpec, bool]:
@@ -323,12 +315,15 @@ def _report(result, scenario, backend: str, db, monitors) -> str:
 def _monitors(scenario, db, bus: BusSpec) -> list:
     """The bus monitor and the residual test, with thresholds learned from nominal runs (made
     first where the cache lacks them, said in one line)."""
+    from cosim.gateway import TOLERANCE, WALL_CLOCK
     from diagnosis.online.monitor import BusMonitor
     from diagnosis.online.residual_node import ResidualMonitor
     from scenarios.nominal import monitoring
 
     rates, ref, th = monitoring(scenario, bus.bitrate)
-    return [BusMonitor(db, rates, bitrate=bus.bitrate), ResidualMonitor(db, ref, th)]
+    slack = TOLERANCE if scenario.external and bus.interface in WALL_CLOCK else 0.0
+    bus_monitor = BusMonitor(db, rates, bitrate=bus.bitrate, tolerance=slack)
+    return [bus_monitor, ResidualMonitor(db, ref, th)]
 
 
 def _alarms_text(monitors: list, heard: dict) -> str:

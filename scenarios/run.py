@@ -19,6 +19,7 @@ from pathlib import Path
 from cosim.bus import MULTI_PROCESS, SILKIT, BusSpec
 from cosim.errors import ConfigError
 from cosim.frames import rx_filters
+from cosim.gateway import WALL_CLOCK
 from cosim.node import Node, NodeContext
 from cosim.run import RunOptions, RunResult, execute
 from cosim.runfolder import RunFolder
@@ -56,6 +57,7 @@ def run(
     ``participants`` groups the nodes (`scenarios.participants`)."""
     plan = what if isinstance(what, RunPlan) else build(what)
     bus = bus or BusSpec()
+    check_external(plan.scenario.external, bus.interface, realtime, elsewhere)
     folder = out if isinstance(out, RunFolder) or out is None else RunFolder(out)
     if folder is not None:
         folder.write_json(PLAN, plan.record())
@@ -70,12 +72,38 @@ def run(
         hooks=plan.hooks(),
         markers=plan.markers(),
     )
-    if bus.interface in MULTI_PROCESS:
+    if plan.scenario.external and bus.interface in WALL_CLOCK:
+        options.external = plan.external_ids()  # the rest of the bus, in this process
+    elif bus.interface in MULTI_PROCESS:
         bus = _multi_process(plan, bus, options, folder, elsewhere, loss, startup)
     elif bus.interface == SILKIT:
         _silkit(plan, bus, options, folder, elsewhere, startup, participants)
     ctx = NodeContext(plan.scenario.dt, plan.scenario.seed, plan.db, folder)
     return execute(plan.db, plan.nodes(), ctx, plan.n_ticks, bus, options)
+
+
+def check_external(external, interface: str, realtime: float | None, elsewhere: bool) -> None:
+    """External nodes need a bus others can be on: SIL Kit (in its time synchronisation), or
+    a real bus by the wall clock, the testbed's nodes in one process (`cosim.gateway`)."""
+    if not external:
+        return
+    names = ", ".join(external)
+    if interface in WALL_CLOCK and not realtime:
+        raise ConfigError(
+            f"external node(s) {names} on {interface}: the run goes by the wall clock, at "
+            "--realtime FACTOR (1: real time)"
+        )
+    if interface in WALL_CLOCK and elsewhere:
+        raise ConfigError(
+            f"external node(s) {names} on {interface}: the testbed's nodes run in one process "
+            "beside them, not started elsewhere (--nodes external)"
+        )
+    if interface != SILKIT and interface not in WALL_CLOCK:
+        raise ConfigError(
+            f"external node(s) {names}: they join a run on --bus silkit (a participant of that "
+            f"name) or on a real bus by the wall clock ({', '.join(WALL_CLOCK)}), not on "
+            f"{interface}"
+        )
 
 
 def _multi_process(

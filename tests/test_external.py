@@ -1,10 +1,13 @@
 """Your own ECU in the loop (``--external NODE``): a node the testbed leaves out, whose
 messages someone else's participant sends. On SIL Kit, a BCU written with SIL Kit's own
 Python binding (tests/external/silkit_bcu.py, none of the testbed's code) takes the BCU's
-place bit for bit; one that sends nothing, never comes, dies or hangs is named."""
+place bit for bit; one that sends nothing, never comes, dies or hangs is named. On a real bus
+by the wall clock, a plain python-can BCU (tests/external/pythoncan_bcu.py) does, within a
+stated tolerance: here on python-can's udp_multicast, on vcan0 in tests/test_vcan.py."""
 
 import json
 import subprocess
+import sys
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -13,10 +16,13 @@ from support import rbs_cmd
 from test_backends import frames
 from test_silkit import in_process, registry
 
+from cosim.bus import DEFAULT_CHANNEL
 from scenarios.plan import build
+from scenarios.run import free_port
 from scenarios.scenario import load_scenario
 
 BCU = Path(__file__).resolve().parent / "external" / "silkit_bcu.py"
+PLAIN_BCU = Path(__file__).resolve().parent / "external" / "pythoncan_bcu.py"
 DBC = Path(__file__).resolve().parent.parent / "dbc" / "rbs.dbc"
 
 
@@ -126,6 +132,54 @@ def test_an_external_node_that_never_comes_is_named(silkit, tmp_path):
     assert f"for the external participant(s) bcu on the SIL Kit registry {reg.uri}" in done.stderr
 
 
+@pytest.mark.slow
+def test_a_plain_python_can_bcu_by_the_wall_clock_takes_the_bcus_place(tmp_path):
+    pace, port = 0.5, str(free_port())  # half real time: a busy CI machine keeps it
+    bcu = subprocess.Popen(
+        [sys.executable, str(PLAIN_BCU), "--interface", "udp_multicast", "--channel",
+         DEFAULT_CHANNEL["udp_multicast"], "--port", port, "--dbc", str(DBC), "--speed",
+         str(pace)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        args = ("--bus", "udp_multicast", "--port", port, "--external", "bcu", "--realtime")
+        faults = ("--fault", "F9:onset=2.5", "--fault", "F12:onset=2.5")
+        run = subprocess.run(
+            rbs_cmd("run", "profile1", "--duration", "4", *args, str(pace), *faults, "--monitor",
+                    "--out", str(tmp_path / "run")),
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert run.returncode == 0, run.stderr
+        assert bcu.wait(timeout=30) == 0  # it ends once the bus is quiet
+    finally:
+        bcu.kill()
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert manifest["paced_by_the_wall_clock"]["reproducible"] is False
+    assert abs(manifest["summary"]["gateway"]["external_frames"]["bcu"] - 40) <= 3
+    local = in_process(tmp_path / "local", 4.0, "F9:onset=2.5", "F12:onset=2.5")
+    ours, theirs = (pq.read_table(p / "signals.parquet") for p in (tmp_path / "run", local))
+    for name in ours.column_names:  # the state of charge within 0.1 %, the rest within 1 %
+        a, b = ours[name].to_numpy(), theirs[name].to_numpy()
+        limit = 1e-3 if name == "Battery_SOC" else 0.01 * max(float(b.max() - b.min()), 1.0)
+        assert abs(a - b).max() <= limit, (name, abs(a - b).max())
+    alarms = [line.split() for line in run.stdout.splitlines() if line.strip().startswith("first")]
+    assert alarms and all(float(a[1]) >= 2.5 for a in alarms), run.stdout
+    assert {a[4] for a in alarms} >= {"EngineParam_ECU", "BattParam_ECU"}, run.stdout
+
+
+def test_a_pace_the_rest_of_the_bus_does_not_keep_is_said(tmp_path):
+    port = str(free_port())
+    args = ("--bus", "udp_multicast", "--port", port, "--external", "bcu", "--realtime", "1000")
+    done = subprocess.run(
+        rbs_cmd("run", "profile1", "--duration", "3", *args, "--out", str(tmp_path / "run")),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "behind the pace: " in done.stderr and "not the 1000x asked" in done.stderr
+
+
 ON_RX = """from faults.script import FaultScript
 class Deaf(FaultScript):
     name, node, description = 'deaf', 'bcu', 'drops what the BCU receives'
@@ -140,7 +194,13 @@ class Deaf(FaultScript):
         (
             ("--external", "bcu"),
             "external node(s) bcu: they join a run on --bus silkit (a participant of that "
-            "name), not on rbs_local",
+            "name) or on a real bus by the wall clock (socketcan, udp_multicast), not on "
+            "rbs_local",
+        ),
+        (
+            ("--bus", "socketcan", "--external", "bcu"),
+            "external node(s) bcu on socketcan: the run goes by the wall clock, at --realtime "
+            "FACTOR (1: real time)",
         ),
         (
             ("--bus", "silkit", "--external", "plant", "--fault", "F14"),
@@ -158,7 +218,7 @@ class Deaf(FaultScript):
             "--external: node 'bcu' is named twice",
         ),
     ],
-    ids=["not-silkit", "parameter-fault", "rx-fault", "no-node", "twice"],
+    ids=["in-process", "no-pace", "parameter-fault", "rx-fault", "no-node", "twice"],
 )
 def test_what_an_external_node_cannot_be_is_refused_in_one_line(args, says, tmp_path):
     script = tmp_path / "deaf.py"

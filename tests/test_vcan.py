@@ -416,3 +416,66 @@ def test_canplayer_replays_a_runs_candump_log_onto_vcan0_frame_for_frame(referen
     assert len(written) > 1000
     span = played[-1][0] - played[0][0]  # canplayer keeps the log's gaps, give or take
     assert span >= 0.5 * (written[-1][0] - written[0][0])
+
+
+#: The external BCU's run: as fast as the guest keeps with margin (its CPU is emulated), real
+#: time on a host with vcan0 of its own.
+EXTERNAL_PACE = 0.1 if os.environ.get("RBS_GUEST") else 1.0
+PLAIN_BCU = ROOT / "tests" / "external" / "pythoncan_bcu.py"
+
+
+@pytest.fixture(scope="module")
+def external_run(tmp_path_factory):
+    """The shared run's scenario and faults with the BCU left out (``--external bcu``): a
+    plain python-can BCU on vcan0 takes its place, both at `EXTERNAL_PACE`."""
+    folder = tmp_path_factory.mktemp("external")
+    say(f"external BCU: {DURATION:g} s of {SCENARIO} at {EXTERNAL_PACE:g}x, python-can's BCU")
+    bcu = Tool("bcu", [sys.executable, str(PLAIN_BCU), "--interface", "socketcan", "--channel",
+                       CHANNEL, "--dbc", str(ROOT / "dbc" / "rbs.dbc"), "--speed",
+                       f"{EXTERNAL_PACE:g}"], folder)  # fmt: skip
+    try:
+        args = ("--bus", "socketcan", "--external", "bcu", "--realtime", f"{EXTERNAL_PACE:g}")
+        done = subprocess.run(
+            run_args(folder / "run", *args, "--monitor"),
+            capture_output=True,
+            text=True,
+            timeout=STARTUP + DURATION / EXTERNAL_PACE,
+        )
+        assert done.returncode == 0, done.stderr
+        (folder / "stdout.txt").write_text(done.stdout)
+        (folder / "stderr.txt").write_text(done.stderr)
+        assert bcu.proc.wait(timeout=60) == 0, bcu.output()  # it ends once the bus is quiet
+    finally:
+        if bcu.proc.poll() is None:
+            bcu.stop()
+    say("external BCU: done")
+    return folder
+
+
+def test_a_plain_python_can_bcu_on_vcan0_takes_the_bcus_place_by_the_wall_clock(
+    external_run, reference, record_property
+):
+    manifest = json.loads((external_run / "run" / "manifest.json").read_text())
+    assert manifest["complete"] is True and manifest["external"] == ["bcu"]
+    paced = manifest["paced_by_the_wall_clock"]
+    assert paced["realtime"] == EXTERNAL_PACE and paced["reproducible"] is False
+    gateway = manifest["summary"]["gateway"]
+    heard = gateway["external_frames"]["bcu"]  # BattParam_ECU every 100 ms of its own clock
+    assert abs(heard - 10 * DURATION) <= 3, gateway
+    pace = manifest["summary"]["pace"]
+    record_property("external BCU", f"{heard} frames of it heard, pace {pace}")
+    # the signals: within 0.1 % of the state of charge, the rest as in the in-process run
+    ours = pq.read_table(external_run / "run" / "signals.parquet")
+    theirs = pq.read_table(reference / "signals.parquet")
+    assert ours.column_names == theirs.column_names
+    for name in ours.column_names:
+        a, b = ours[name].to_numpy(), theirs[name].to_numpy()
+        span = max(float(b.max() - b.min()), 1.0)
+        limit = 1e-3 if name == "Battery_SOC" else 0.01 * span
+        assert abs(a - b).max() <= limit, (name, abs(a - b).max())
+    # the monitor, on the run's ticks: nothing before the faults' onset, their alarms after
+    stdout = (external_run / "stdout.txt").read_text()
+    alarms = [line.split() for line in stdout.splitlines() if line.strip().startswith("first")]
+    assert alarms, stdout
+    assert all(float(a[1]) >= ONSET for a in alarms), stdout
+    assert any(a[4] == F12_MESSAGE for a in alarms), stdout  # F12 acts on the BCU's frames

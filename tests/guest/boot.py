@@ -47,6 +47,10 @@ CPUS = 2
 #: The scenarios of the guest's tests, whose nominal runs (the monitor's thresholds) are
 #: made on the host.
 SCENARIOS = ("profile1", "profile2")
+#: Runs of the guest's tests with ``rbs run --monitor`` beside the one-second check runs: the
+#: external BCU's on vcan0 (tests/test_vcan.py), whose thresholds are its length's and its
+#: bus's (socketcan: the ideal bus in the process).
+MONITORED = (("profile2", ("--duration", "2.2", "--bitrate", "none")),)
 
 
 class GuestError(Exception):
@@ -282,12 +286,13 @@ def prepare_cache(python: str, scratch: Path) -> None:
     bus monitor's learned thresholds, both into the cache the guest copies (the README's
     one-second check run, with ``python``, the project's interpreter, on each scenario the
     guest's tests run)."""
-    for scenario in SCENARIOS:
-        _check_run(python, scenario, scratch / f"check-{scenario}")
+    runs = [*((s, ("--duration", "1")) for s in SCENARIOS), *MONITORED]
+    for i, (scenario, args) in enumerate(runs):
+        _check_run(python, scenario, args, scratch / f"check-{i}-{scenario}")
 
 
-def _check_run(python: str, scenario: str, out: Path) -> None:
-    argv = [python, "-m", "cosim.cli", "run", scenario, "--duration", "1", "--monitor"]
+def _check_run(python: str, scenario: str, args, out: Path) -> None:
+    argv = [python, "-m", "cosim.cli", "run", scenario, *args, "--monitor"]
     argv += ["--out", str(out)]
     done = subprocess.run(argv, capture_output=True, text=True, check=False)
     shutil.rmtree(out, ignore_errors=True)
@@ -327,6 +332,7 @@ def guest_env(python: str) -> dict[str, str]:
         "HOME": f"{GUEST_TMP}/home",
         "TMPDIR": GUEST_TMP,
         "RBS_CACHE_DIR": GUEST_CACHE,
+        "RBS_GUEST": "1",  # an emulated CPU: the tests ask a pace it keeps
         "PYTHONDONTWRITEBYTECODE": "1",
         "MPLBACKEND": "Agg",
         "LANG": "C.UTF-8",

@@ -235,9 +235,10 @@ class PaceWatch:
         self.mark, self.mark_tick = now, k
 
     def _behind(self, achieved: float) -> None:
+        slowest = self.slowest()
         self.report(
-            f"behind the pace: {achieved:.3g}x real time, not the {self.asked:g}x asked "
-            f"(the slowest: {self.slowest()})"
+            f"behind the pace: {achieved:.3g}x real time, not the {self.asked:g}x asked"
+            + (f" (the slowest: {slowest})" if self.names else "")
         )
         self.warned = True
 
