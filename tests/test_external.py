@@ -6,6 +6,7 @@ by the wall clock, a plain python-can BCU (tests/external/pythoncan_bcu.py) does
 stated tolerance: here on python-can's udp_multicast, on vcan0 in tests/test_vcan.py."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -94,11 +95,15 @@ def test_a_bcu_that_sends_nothing_has_the_monitor_raise_its_timeout(silkit, silk
 @pytest.mark.parametrize(
     "bcu_args, says",
     [
-        (("--die-at", "2"), "rbs run: error: participant 'bcu' (external) is gone: its connection"),
         (
-            ("--hang-at", "2"),
-            "rbs run: error: no tick for 10 s after tick 200: external participant(s) bcu "
-            "stopped stepping",
+            ("--die-at", "2"),
+            r"rbs run: error: participant 'bcu' \(external\) is gone: "
+            r"(its connection was lost|it left the run)",
+        ),
+        (
+            ("--hang-at", "2"),  # the run's own participant may be at step 200 or not yet
+            r"rbs run: error: no tick for 10 s after tick (199|200): external participant\(s\) "
+            r"bcu stopped stepping",
         ),
     ],
     ids=["dies", "hangs"],
@@ -106,7 +111,7 @@ def test_a_bcu_that_sends_nothing_has_the_monitor_raise_its_timeout(silkit, silk
 def test_an_external_node_that_goes_silent_is_named(silkit, silkit_py, tmp_path, bcu_args, says):
     run, _ = with_bcu(silkit, silkit_py, tmp_path, ("--duration", "60"), bcu_args, timeout=60)
     assert run.returncode == 2
-    assert run.stderr.strip().splitlines()[-1].startswith(says), run.stderr
+    assert re.match(says, run.stderr.strip().splitlines()[-1]), run.stderr
     manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
     assert manifest["complete"] is False
 

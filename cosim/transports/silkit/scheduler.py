@@ -86,17 +86,19 @@ class Watch:
         s = status.contents
         self.states[who] = s.state
         if who in self.names and s.state == capi.ERROR and self.problem is None:
-            named = f"'{who}'" + (" (external)" if who in self.outside else "")
             reason = (s.enter_reason or b"").decode(errors="replace")
             if reason == "Connection Lost":  # SIL Kit's word for a participant gone
-                self.problem = f"participant {named} is gone: its connection was lost"
+                self.problem = f"participant {self._named(who)} is gone: its connection was lost"
             else:
-                self.problem = f"participant {named} failed: {reason}"
+                self.problem = f"participant {self._named(who)} failed: {reason}"
 
     def _left(self, _ctx, _monitor, info) -> None:
         who = (info.contents.participant_name or b"").decode(errors="replace")
         if who in self.names and not self.finished and self.problem is None:
-            self.problem = f"participant '{who}' left the run"
+            self.problem = f"participant {self._named(who)} is gone: it left the run"
+
+    def _named(self, who: str) -> str:
+        return f"'{who}'" + (" (external)" if who in self.outside else "")
 
     def missing(self) -> list[str]:
         """The required participants never seen, else those not ready to run (SIL Kit
