@@ -82,7 +82,7 @@ class BusSpec:
             return can.Bus(interface=self.interface, channel=channel, **extra)
         except (OSError, can.CanError) as exc:
             hint = (
-                " (no SocketCAN here? the README says how to create vcan0)"
+                " (no SocketCAN here? docs/guide/containers.md says how to create vcan0)"
                 if self.interface == "socketcan"
                 else ""
             )

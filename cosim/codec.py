@@ -270,7 +270,7 @@ class Database:
             raise ConfigError(f"{self.name}: no message named '{name}'") from None
 
     def sent_by(self, node: str) -> list[FrameCodec]:
-        """The codecs of the messages the DBC's node ``node`` (a BU_) sends."""
+        """The codecs of the messages the DBC's node ``node`` (a ``BU_``) sends."""
         return [c for c in self.codecs if node in c.message.senders]
 
     def monitored_signals(self) -> list[tuple[int, str, str]]:

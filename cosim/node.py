@@ -76,7 +76,7 @@ class Node:
 
     #: name in the node registry and on the command line, e.g. "ptc"
     name: str = ""
-    #: the node's name in the DBC (BU_)
+    #: the node's name in the DBC (its ``BU_``)
     dbc_node: str = ""
     #: messages received and sent, by DBC name; sent ones go out at their DBC cycle time
     rx: tuple[str, ...] = ()

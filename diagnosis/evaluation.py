@@ -44,7 +44,7 @@ PAPER = {
     "DMFD": (93.8, 0.6, 0.00189),
 }
 
-#: gamma of the RBF SVM: the paper's "sigma = 0.001" read as libsvm's gamma (exp(-g |x-y|^2));
+#: gamma of the RBF SVM: the paper's "sigma = 0.001" read as libsvm's gamma (``exp(-g |x-y|^2)``);
 #: read as a Gaussian width it would be 1 / (2 sigma^2) = 5e5, which on MPLS scores (squared
 #: distances of 1e2..1e5) makes every kernel value 0 and the SVM a constant.
 GAMMA = 0.001

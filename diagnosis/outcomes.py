@@ -2,6 +2,7 @@
 
 A pattern's run is cut into epochs (50 s by default); in each epoch every test passes (0) or
 fails (1):
+
 - per signal, the relative bias of the residual, b = sum(r ref) / sum(ref^2): about Delta
   for a sensor that reads x (1 + Delta), whatever the drive cycle; one test for b too high,
   one for b too low;
@@ -12,6 +13,7 @@ fails (1):
 - with ``coupling``, per signal the residual's coupling to the reference acceleration from
   the start of the run to the end of the epoch (`coupling`), too high or too low: evidence
   that grows with the run, for a fault no single epoch shows (heavier wheels, F8).
+
 Every threshold is learned from the nominal training patterns only: the largest deviation
 seen there, times ``1 + margin``.
 """
@@ -90,7 +92,8 @@ class TestBank(BaseEstimator):
     (label 0) and turns statistics into pass/fail outcomes.
 
     Three options for reasoning that must carry over to driving training never saw (DMFD's):
-    - ``signed=False``: a coupling test fails on the size of the coupling, |z| too high, not
+
+    - ``signed=False``: a coupling test fails on the size of the coupling, ``|z|`` too high, not
       on its sign. A fault that changes the car's dynamics (F8) couples one way on every
       cycle, but a sensor fault's closed-loop effects on the other signals couple one way on
       one drive cycle and the other way on the next.

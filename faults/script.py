@@ -1,7 +1,7 @@
 """The CAPL-like fault-script API.
 
 A fault script is a small class attached to one node, reacting to events as a CANoe CAPL
-test node does:
+test node does::
 
     on_start()                 the run begins
     on_tick()                  every tick, before the node steps

@@ -35,7 +35,9 @@ def add_diagnose_command(sub: argparse._SubParsersAction) -> None:
         "--methods",
         nargs="+",
         metavar="NAME",
-        help="methods by name (default: all); see the printed table for names",
+        help="methods by name (default: all; see the printed table for names), or your own: "
+        "FILE.py:NAME or package.module:NAME, a scikit-learn estimator or a function of the "
+        "data set's layout that returns one",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the 5x2cv splits (default: 0)")
     p.add_argument(

@@ -33,13 +33,46 @@ FEWEST = 6
 
 
 def pick(names: Sequence[str] | None, layout) -> dict[str, object]:
+    """The methods by name: the testbed's (`diagnosis.evaluation.methods`), and your own as
+    ``FILE.py:NAME`` or ``package.module:NAME`` (`own`)."""
     found = ev.methods(layout)
     if not names:
         return found
-    unknown = [n for n in names if n not in found]
+    unknown = [n for n in names if n not in found and ":" not in n]
     if unknown:
         raise ConfigError(f"--methods: unknown {unknown}; methods: {', '.join(found)}")
-    return {n: found[n] for n in names}
+    return {n: found[n] if n in found else own(n, layout) for n in names}
+
+
+def own(spec: str, layout):
+    """A method of your own, ``FILE.py:NAME`` or ``package.module:NAME``: NAME is a
+    scikit-learn estimator over pattern rows, or a function of the data set's ``layout``
+    (what each block of a pattern row is) that returns one."""
+    import importlib
+    import importlib.util
+
+    from sklearn.base import clone
+
+    where, _, name = spec.rpartition(":")
+    try:
+        if where.endswith(".py"):
+            if not Path(where).is_file():
+                raise ConfigError(f"--methods {spec}: no such file {where}")
+            loader = importlib.util.spec_from_file_location(f"rbs_method_{Path(where).stem}", where)
+            module = importlib.util.module_from_spec(loader)  # type: ignore[arg-type]
+            loader.loader.exec_module(module)  # type: ignore[union-attr]
+        else:
+            module = importlib.import_module(where)
+    except ImportError as exc:
+        raise ConfigError(f"--methods {spec}: cannot import {where}: {exc}") from None
+    found = getattr(module, name, None)
+    if found is None:
+        raise ConfigError(f"--methods {spec}: {where} has no '{name}'")
+    estimator = hasattr(found, "fit") and not isinstance(found, type)
+    made = found if estimator or not callable(found) else found(layout)
+    if not (hasattr(made, "fit") and hasattr(made, "predict")):
+        raise ConfigError(f"--methods {spec}: not a scikit-learn estimator (fit, predict)")
+    return clone(made)
 
 
 def confusions(results: dict[str, ev.Result], labels: list[str], out: Path) -> None:

@@ -37,8 +37,9 @@ def test_the_image_installs_the_project_with_the_readme_command():
     assert "pip install ." in installs[0]
 
 
-def test_the_readme_names_the_compose_files_that_exist():
-    text = (ROOT / "README.md").read_text()
+def test_the_documentation_names_the_compose_files_that_exist():
+    pages = [p for p in (ROOT / "docs").rglob("*.md") if not any(s[0] == "_" for s in p.parts)]
+    text = "".join(p.read_text() for p in [ROOT / "README.md", *pages])
     named = set(re.findall(r"-f (docker/\S+\.yaml)", text))
     assert named == {
         "docker/compose.yaml",

@@ -1,6 +1,7 @@
 """The bus monitor: a passive node that watches every message on the bus.
 
 Two of the paper's tests (Section III.B) and a freshness check:
+
 - message rate: the frames of each message counted in 1 s windows, against the lowest and
   highest count seen in nominal runs (Th_low, Th_high), learned by the same monitor;
 - alive counter: each frame's counter must be the previous one plus one (modulo 256): a
