@@ -47,3 +47,9 @@ def test_the_documentation_names_the_compose_files_that_exist():
         "docker/compose.silkit.yaml",
     }
     assert all((ROOT / name).exists() for name in named)
+
+
+def test_ci_builds_the_documentation_with_the_readmes_command():
+    command = readme_block("## Documentation", "Build it")[0]
+    assert "sphinx -W" in command
+    assert command in (ROOT / ".ci" / "run").read_text().splitlines()
