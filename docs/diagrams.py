@@ -41,6 +41,12 @@ TICK = [
     ("the bus", "in process (ideal or timed),\nUDP multicast, vcan0, SIL Kit:\nthe same frames"),
     ("the logger", "S1..S25 every 0.1 s,\nthe trace (BLF, ASC, candump)"),
 ]
+MATRIX = [
+    ("the cases", "each profile x (nominal\n+ each fault): a run plan\nof its own"),
+    ("the workers", "a process pool or Dask:\neach case a run, with\nthe bus monitor beside it"),
+    ("the data set", "X, rates, counters, labels\n(zarr, a chunk a pattern);\nthe manifest last"),
+    ("rbs diagnose", "pattern rows into the\nestimators, 5x2 cross-\nvalidation: Table 4"),
+]
 
 
 def _box(ax, x, y, w, h, title, text, colour):
@@ -69,14 +75,15 @@ def layers(path: Path) -> None:
     plt.close(fig)
 
 
-def tick(path: Path) -> None:
+def flow(path: Path, boxes, caption: str) -> None:
+    """Boxes left to right, an arrow between each two."""
     fig, ax = plt.subplots(figsize=(10, 2.3))
-    for i, (title, text) in enumerate(TICK):
+    for i, (title, text) in enumerate(boxes):
         _box(ax, i * 2.6, 0, 2.3, 1.4, title, text, "#eef3e2" if i < 2 else "#dbe9f6")
-        if i < len(TICK) - 1:
+        if i < len(boxes) - 1:
             ax.add_patch(FancyArrowPatch((i * 2.6 + 1.15, 0), (i * 2.6 + 1.45, 0),
                                          arrowstyle="-|>", mutation_scale=12))  # fmt: skip
-    ax.text(3.9, 0.95, "one tick k of the lockstep (10 ms of virtual time)", ha="center")
+    ax.text(3.9, 0.95, caption, ha="center")
     ax.set_xlim(-1.3, 9.2)
     ax.set_ylim(-0.8, 1.2)
     ax.axis("off")
@@ -87,7 +94,8 @@ def tick(path: Path) -> None:
 def draw(folder: Path) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     layers(folder / "layers.png")
-    tick(folder / "tick.png")
+    flow(folder / "tick.png", TICK, "one tick k of the lockstep (10 ms of virtual time)")
+    flow(folder / "matrix.png", MATRIX, "one matrix, then its diagnosis")
 
 
 if __name__ == "__main__":

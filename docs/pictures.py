@@ -71,7 +71,7 @@ def paper(folder: Path) -> None:
 
 def draw() -> None:
     OUT.mkdir(exist_ok=True)
-    if not (OUT / "layers.png").is_file():
+    if not all((OUT / n).is_file() for n in ("layers.png", "tick.png", "matrix.png")):
         diagrams.draw(OUT)
     if not (OUT / "first_fault.png").is_file():
         first_fault(OUT / "first_fault.png")
