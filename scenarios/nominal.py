@@ -120,7 +120,7 @@ def _read_json(path: Path):
 def rates_path(scenario: Scenario, bitrate: int | None = DEFAULT_BITRATE) -> Path:
     """The cache entry of :func:`rate_thresholds`: keyed by the learning run, not by the
     scenario's own length, so that a 30 s run and a whole cycle share their thresholds."""
-    nominal = scenario.replace(faults=[], duration=LEARN_SECONDS)
+    nominal = _nominal(scenario, duration=LEARN_SECONDS)
     return _path("monitor", "rates", key(nominal, "rates", bitrate), ".json")
 
 
@@ -206,9 +206,7 @@ def monitoring(scenario: Scenario, bitrate: int | None = DEFAULT_BITRATE, residu
     """What a scenario's monitors compare with (``rbs run --monitor``, ``rbs monitor
     TRACE``): the rate thresholds and, with ``residuals``, the nominal reference and the
     residual thresholds of nominal runs of the scenario as it is (else None, None); what the
-    cache lacks of them is made under one notice. Nominal is the testbed's own nodes, every
-    one: a scenario's external nodes are watched against what ours do."""
-    scenario = scenario.replace(external=[])
+    cache lacks of them is made under one notice."""
     jobs = lacking(scenario, [bitrate], residuals, False if residuals else None)
     with Making(scenario.name, jobs) as making:
         rates = rate_thresholds(scenario, bitrate, making)
@@ -217,13 +215,19 @@ def monitoring(scenario: Scenario, bitrate: int | None = DEFAULT_BITRATE, residu
         return rates, reference(scenario, making), residual_thresholds(scenario, False, making)
 
 
+def _nominal(scenario: Scenario, **changes) -> Scenario:
+    """A nominal run of ``scenario``: no fault, and every node the testbed's (its external
+    nodes are watched against what ours do)."""
+    return scenario.replace(faults=[], external=[], **changes)
+
+
 def rate_thresholds(
     scenario: Scenario, bitrate: int | None = DEFAULT_BITRATE, making: Making | None = None
 ) -> dict[str, tuple[int, int]]:
     """Th_low and Th_high of the message-rate test for a scenario's bus (its DBC, tick and
     bit rate, None for the ideal bus), learned from a nominal run of that scenario without
     faults on an in-process bus."""
-    nominal = scenario.replace(faults=[], duration=LEARN_SECONDS)
+    nominal = _nominal(scenario, duration=LEARN_SECONDS)
     path = rates_path(scenario, bitrate)
     found = _read_json(path)
     if isinstance(found, dict):
@@ -245,7 +249,7 @@ def reference(scenario: Scenario, making: Making | None = None) -> np.ndarray:
         return found
     # nominal frames fit their ticks on the timed bus: the ideal bus gives the same signals
     with _making(making, scenario, [_reference_job(scenario)]) as m:
-        result = m.run(scenario.replace(faults=[], noise=False), bus=BusSpec(bitrate=None))
+        result = m.run(_nominal(scenario, noise=False), bus=BusSpec(bitrate=None))
     with atomic_write(reference_path(scenario), "wb") as f:
         np.save(f, result.signals)
     return result.signals
@@ -273,7 +277,7 @@ def residual_thresholds(
             nominal = (noise_copy(ref, rng) for _ in range(LEARN_COPIES))
         elif kind == "loop":
             seeds = range(LEARN_SEED, LEARN_SEED + LEARN_RUNS)
-            nominal = (m.run(scenario.replace(faults=[], seed=s)).signals for s in seeds)
+            nominal = (m.run(_nominal(scenario, seed=s)).signals for s in seeds)
         else:
             nominal = iter([ref])
         names = [name for _, name, _ in load_file(scenario.dbc).monitored_signals()]

@@ -222,10 +222,9 @@ def serve_group(group: str, registry: str, wait: float = 120.0, quiet: bool = Fa
 
     def relays(record: dict) -> Relays:
         plan = from_record(record)
-        hooks = {n: h for n, h in plan.hooks().items() if n in plan.scenario.external}
         folder = RunFolder(record["folder"], join=True)
         ctx = NodeContext(plan.scenario.dt, plan.scenario.seed, plan.db, folder)
-        return Relays(plan.db, ctx, plan.external_ids(), hooks)
+        return Relays(plan.db, ctx, plan.external_ids(), plan.hooks())  # the external nodes
 
     serve_silkit(
         group, registry, lambda record, name: prepare(name, 0)(record), wait, quiet, relays

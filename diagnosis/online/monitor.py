@@ -97,14 +97,14 @@ class BusMonitor(Node):
         self._std = {c.id: c for c in self.streams if not c.extended}
         self._ext = {c.id: c for c in self.streams if c.extended}
         self.silent: set[str] = set()
-        self.cycles = [(n, self.db.by_name[n].cycle_time) for n in self.rx]
-        self.cycles = [(n, c) for n, c in self.cycles if c]
+        self.cycles = [(s, self.db.by_name[s.name].cycle_time) for s in self.streams]
+        self.cycles = [(s, c) for s, c in self.cycles if c]
         self.bits = 0  # heard in this window
         self.loads: list[float] = []  # of each window
         self.arrived: dict[str, float] = {}  # the timestamp of each message's latest frame
         self.late: dict[str, float] = {}  # the most a frame came after its cycle, s
         self.joined: int | None = None  # the first tick stepped
-        self.once: set[str] = set()  # the messages heard at least once
+        self.once: set[str] = set()  # the messages heard in a window closed
         self.first: int | None = None  # the tick of the first frame heard
 
     def on_frame(self, tick: int, frame: can.Message, values) -> None:
@@ -114,7 +114,6 @@ class BusMonitor(Node):
         if stream is None:
             return
         stream.count += 1
-        self.once.add(stream.name)
         if self.first is None:
             self.first = tick
         data = frame.data
@@ -166,8 +165,9 @@ class BusMonitor(Node):
         if k and k % self.per_window == 0:
             self._close_window(t, whole=k - self.per_window >= self.joined)
         if self.thresholds is not None and k % TIMEOUT_EVERY == 0:
-            for name, cycle in self.cycles:
-                if name in self.once:
+            for stream, cycle in self.cycles:
+                name = stream.name
+                if stream.count or name in self.once:  # heard before
                     if not rx.received(name):
                         continue
                     age, heard = rx.age(name), "silent"
@@ -189,6 +189,8 @@ class BusMonitor(Node):
         for stream in self.streams:
             name, n = stream.name, stream.count
             self.seen[name].append(n)
+            if n:
+                self.once.add(name)
             if whole and self.thresholds is not None and name in self.thresholds:
                 low, high = self.thresholds[name]
                 low, high = low * (1 - self.tolerance), high * (1 + self.tolerance)

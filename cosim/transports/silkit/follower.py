@@ -31,7 +31,7 @@ from cosim.frames import canonical
 from cosim.transports.silkit import capi
 from cosim.transports.silkit.install import need
 from cosim.transports.silkit.participant import PLAN_TOPIC, Participant, join, message
-from cosim.transports.silkit.scheduler import decode
+from cosim.transports.silkit.scheduler import decode, external_of
 
 SILENT = 1.0  # s of wall time a follower waits for a sender that has gone quiet
 GRACE = 0.2  # s after the run's stop for its last frames
@@ -83,7 +83,7 @@ class SilKitFollower:
         record = decode(self._plans[-1])
         self.dt, tag = record["dt"], record["tag"]
         step = round(self.dt * 1e9)
-        external = {(i, x): node for i, x, node in record.get("external", [])}
+        external = external_of(record)
 
         def on_frame(_ctx, _controller, event) -> None:
             e = event.contents

@@ -26,7 +26,7 @@ from cosim.transports.lockstep.node_process import Outbox, Part
 from cosim.transports.silkit import capi
 from cosim.transports.silkit.install import need
 from cosim.transports.silkit.participant import PLAN_TOPIC, REPORT_TOPIC, Participant, join
-from cosim.transports.silkit.scheduler import RUN, decode, encode
+from cosim.transports.silkit.scheduler import RUN, decode, encode, external_of
 
 STOPPING = 70  # SilKit_ParticipantState_Stopping
 
@@ -83,8 +83,8 @@ def _run(lib: capi.Library, part: Participant, record: dict, parts: list[Part]) 
     group = _Dispatched.of(parts) or _Listed(parts)
     report = part.publisher(REPORT_TOPIC)
     sender = list(record["participants"]).index(part.name) + 1
-    external = {(i, x): node for i, x, node in record.get("external", [])}
-    part.open_can(record["bus"]["channel"], ctx.dt, record["tag"], sender=sender, external=external)
+    channel, tag = record["bus"]["channel"], record["tag"]
+    part.open_can(channel, ctx.dt, tag, sender=sender, external=external_of(record))
     _watch_run(lib, part)
 
     def step(k: int) -> None:

@@ -55,6 +55,11 @@ def encode(record: dict) -> bytes:
     return zlib.compress(json.dumps(record, separators=(",", ":")).encode(), 6)
 
 
+def external_of(record: dict) -> dict[tuple[int, bool], str]:
+    """The external nodes' frames of a run's published plan: (ID, extended) -> node."""
+    return {(i, x): node for i, x, node in record.get("external", [])}
+
+
 def decode(blob: bytes) -> dict:
     try:
         return json.loads(zlib.decompress(blob))
