@@ -60,9 +60,11 @@ class Gateway(Node):
         relay: Callable[[int, list], list] | None,
         realtime: float,
         report: Callable[[str], None],
+        echoes: bool = False,
+        where: str = "the bus",
     ):
         self.bus, self.external, self.rx, self.relay = bus, dict(external), tuple(rx), relay
-        self.realtime, self.report = realtime, report
+        self.realtime, self.report, self.echoes, self.where = realtime, report, echoes, where
         self.pace: PaceWatch | None = None  # from the first tick on
         self.heard = dict.fromkeys(self.external.values(), 0)
         self.ours = {(c.frame_id, c.is_extended) for c in db.codecs} - set(self.external)
@@ -70,6 +72,7 @@ class Gateway(Node):
 
     def start(self, ctx: NodeContext) -> None:
         self.dt = ctx.dt
+        self.before = len(drain(self.bus))  # frames from before the run: not the run's
 
     def pace_summary(self, n_ticks: int) -> dict:
         """The pace asked and kept, from the first tick on."""
@@ -79,9 +82,7 @@ class Gateway(Node):
         try:
             self.bus.send(frame)
         except can.CanError as exc:
-            raise SimulationError(
-                f"gateway: cannot send on {self.bus.channel_info}: {exc}"
-            ) from None
+            raise SimulationError(f"gateway: cannot send on {self.where}: {exc}") from None
         self.to_bus += 1
 
     def take(self, tick: int, t: float) -> list[can.Message]:
@@ -95,13 +96,25 @@ class Gateway(Node):
             node = self.external.get(key)
             if node is None or frame.is_remote_frame or frame.is_error_frame:
                 if key in self.ours:
-                    self.echo += 1
+                    self._ours(frame)
                 else:
                     self.foreign += 1
                 continue
             self.heard[node] += 1
             out.append(make_frame(t, frame.arbitration_id, frame.is_extended_id, bytes(frame.data)))
         return self.relay(tick, out) if self.relay else out
+
+    def _ours(self, frame: can.Message) -> None:
+        """A frame with one of the testbed's own IDs: its echo where the bus gives it back
+        (udp_multicast), else, or beyond the echo of what it sent, a second sender of the
+        testbed's messages (another run on this bus?), whose frames of the external nodes'
+        IDs would pass for theirs."""
+        self.echo += 1
+        if self.echo > (self.to_bus if self.echoes else 0):
+            raise SimulationError(
+                f"gateway: {self.where} carries frames of the testbed's own messages "
+                f"(ID 0x{frame.arbitration_id:X}) from another sender: another run on this bus?"
+            )
 
     def finish(self) -> dict:
         return {
@@ -123,7 +136,6 @@ class Bridge(Hook):
 
     def on_start(self, runtime: NodeRuntime) -> None:
         self.runtime = runtime
-        self.gateway.before = len(drain(self.gateway.bus))
 
     def on_tick(self, tick: int, t: float) -> None:
         for frame in self.gateway.take(tick, t):

@@ -179,7 +179,9 @@ def _run_gateway(db, nodes, local, ctx, n_ticks, bus, o, wire) -> dict:
     try:
         rx = [c.name for c in db.codecs if (c.frame_id, c.is_extended) not in o.external]
         relay = Relays(db, ctx, o.external, o.hooks) or None
-        gateway = Gateway(db, real, o.external, rx, relay, o.realtime, _stderr)
+        echoes = bus.interface == "udp_multicast"  # it gives a sender its own frames back
+        where = f"{bus.interface} {bus.where}"
+        gateway = Gateway(db, real, o.external, rx, relay, o.realtime, _stderr, echoes, where)
         hooks = {**o.hooks, gateway.name: [Bridge(gateway)]}
         inside = BusSpec("rbs_local", f"gateway-{os.getpid()}-{id(gateway)}", bitrate=bus.bitrate)
         summary = _run_local(db, [*nodes, gateway, *local], ctx, n_ticks, inside, o, wire, hooks)

@@ -263,8 +263,17 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     print(_report(result, scenario, args.bus, plan.db, monitors))
+    _warn_silent(result.summary)
     print(f"wrote {folder.path}")
     return 0
+
+
+def _warn_silent(summary: dict) -> None:
+    """An external node that sent nothing leaves its signals at 0 in signals.parquet: said."""
+    heard = {**summary.get("silkit", {}), **summary.get("gateway", {})}.get("external_frames", {})
+    for node in (node for node, n in heard.items() if not n):
+        text = f"external node {node} sent none of its messages: their signals in signals.parquet"
+        print(f"rbs run: warning: {text} are 0, not values it sent", file=sys.stderr)
 
 
 def _bus_of(args: argparse.Namespace) -> tuple[BusSpec, bool]:

@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 from support import rbs_cmd
 from test_backends import frames
-from test_silkit import in_process, registry
+from test_silkit import in_process, rbs, registry
 
 from cosim.bus import DEFAULT_CHANNEL
 from scenarios.plan import build
@@ -45,12 +45,7 @@ def with_bcu(silkit, silkit_py, tmp_path, run_args, bcu_args=(), timeout=300):
         )
         try:
             args = ("--bus", "silkit", "--registry", reg.uri, "--external", "bcu", *run_args)
-            run = subprocess.run(
-                rbs_cmd("run", "profile1", *args, "--out", str(tmp_path / "run")),
-                capture_output=True,
-                text=True,
-                timeout=timeout,
-            )
+            run = rbs("run", "profile1", *args, "--out", str(tmp_path / "run"), timeout=timeout)
         finally:
             try:
                 out, _ = bcu.communicate(timeout=5)
@@ -89,6 +84,7 @@ def test_a_bcu_that_sends_nothing_has_the_monitor_raise_its_timeout(silkit, silk
     assert run.returncode == 0, run.stderr
     assert "timeout   BattParam_ECU            never heard for 0.3" in run.stdout
     assert "rate_low  BattParam_ECU" in run.stdout
+    assert "warning: external node bcu sent none of its messages" in run.stderr
 
 
 @pytest.mark.slow
@@ -121,12 +117,7 @@ def test_an_external_node_that_never_comes_is_named(silkit, tmp_path):
     reg = registry(silkit)
     try:
         args = ("--bus", "silkit", "--registry", reg.uri, "--external", "bcu", "--wait", "3")
-        done = subprocess.run(
-            rbs_cmd("run", "profile1", *args, "--out", str(tmp_path)),
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        done = rbs("run", "profile1", *args, "--out", str(tmp_path), timeout=60)
     finally:
         reg.close()
     assert done.returncode == 2
@@ -149,11 +140,8 @@ def test_a_plain_python_can_bcu_by_the_wall_clock_takes_the_bcus_place(tmp_path)
     try:
         args = ("--bus", "udp_multicast", "--port", port, "--external", "bcu", "--realtime")
         faults = ("--fault", "F9:onset=2.5", "--fault", "F12:onset=2.5")
-        run = subprocess.run(
-            rbs_cmd("run", "profile1", "--duration", "4", *args, str(pace), *faults, "--monitor",
-                    "--out", str(tmp_path / "run")),
-            capture_output=True, text=True, timeout=300,
-        )  # fmt: skip
+        run = rbs("run", "profile1", "--duration", "4", *args, str(pace), *faults, "--monitor",
+                  "--out", str(tmp_path / "run"))  # fmt: skip
         assert run.returncode == 0, run.stderr
         assert bcu.wait(timeout=30) == 0  # it ends once the bus is quiet
     finally:
@@ -175,14 +163,40 @@ def test_a_plain_python_can_bcu_by_the_wall_clock_takes_the_bcus_place(tmp_path)
 def test_a_pace_the_rest_of_the_bus_does_not_keep_is_said(tmp_path):
     port = str(free_port())
     args = ("--bus", "udp_multicast", "--port", port, "--external", "bcu", "--realtime", "1000")
-    done = subprocess.run(
-        rbs_cmd("run", "profile1", "--duration", "3", *args, "--out", str(tmp_path / "run")),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    done = rbs("run", "profile1", "--duration", "3", *args, "--out", str(tmp_path / "run"))
     assert done.returncode == 0, done.stderr
     assert "behind the pace: " in done.stderr and "not the 1000x asked" in done.stderr
+
+
+def test_a_second_sender_of_the_testbeds_own_messages_ends_a_wall_clock_run(tmp_path):
+    """Another sender of the testbed's messages on the real bus (another run?) could send the
+    external node's too: the run ends in one line rather than take its frames."""
+    import time
+
+    import can
+
+    port = str(free_port())
+    args = ("--bus", "udp_multicast", "--port", port, "--external", "bcu", "--realtime", "1")
+    run = subprocess.Popen(
+        rbs_cmd("run", "profile1", "--duration", "20", *args, "--out", str(tmp_path / "run")),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    bus = can.Bus(interface="udp_multicast", channel=DEFAULT_CHANNEL["udp_multicast"], port=port)
+    try:
+        time.sleep(4.0)  # into the run (its start-up included)
+        sensors = can.Message(arbitration_id=0x40, data=bytes(8), is_extended_id=False)
+        for _ in range(20000):  # Batt_Sensors, the plant's, more than the run's own echo
+            bus.send(sensors)
+        _, err = run.communicate(timeout=60)
+    finally:
+        bus.shutdown()
+        run.kill()
+    assert run.returncode == 2
+    where = f"udp_multicast {DEFAULT_CHANNEL['udp_multicast']}"
+    assert err.strip().splitlines()[-1] == (
+        f"rbs run: error: gateway: {where} carries frames of the testbed's own messages "
+        "(ID 0x40) from another sender: another run on this bus?"
+    ), err
 
 
 ON_RX = """from faults.script import FaultScript
@@ -229,12 +243,7 @@ def test_what_an_external_node_cannot_be_is_refused_in_one_line(args, says, tmp_
     script = tmp_path / "deaf.py"
     script.write_text(ON_RX)
     args = tuple(a.format(script=script) for a in args)
-    done = subprocess.run(
-        rbs_cmd("run", "profile1", "--duration", "5", *args, "--out", str(tmp_path / "run")),
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    done = rbs("run", "profile1", "--duration", "5", *args, "--out", str(tmp_path / "run"))
     assert done.returncode == 2
     assert done.stderr.strip().splitlines()[-1].startswith(f"rbs run: error: {says}")
     assert not (tmp_path / "run").exists()  # refused before the run folder
@@ -252,7 +261,7 @@ def test_a_scenario_file_names_its_external_nodes(tmp_path):
     assert plan.describe()["external"] == ["bcu", "ptc"]
     bad = tmp_path / "bad.toml"
     bad.write_text('cycle = "profile1"\nexternal = "bcu"\n')
-    done = subprocess.run(rbs_cmd("run", str(bad)), capture_output=True, text=True, timeout=60)
+    done = rbs("run", str(bad))
     assert done.returncode == 2
     assert done.stderr.strip().splitlines()[-1] == (
         f"rbs run: error: {bad}: field 'external': must be a list of node names, as \"bcu\""
