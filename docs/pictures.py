@@ -3,6 +3,8 @@ docs/_generated (never committed):
 
 - the architecture's diagrams (`diagrams`);
 - the getting-started page's plot, from the very run that page shows;
+- the diagnosis across severities, from the figures `benchmarks/severities.py` measured
+  (docs/figures/severity.json, committed);
 - the reproduction page's figures: Figs. 13-15, the A-curve and confusion matrices, from
   ``runs/paper`` where ``rbs reproduce`` has made it (as `.ci/run` does before the tests),
   else from a small data set made here (a minute of Profile 1, nominal and F2, F9, F12), which
@@ -77,3 +79,15 @@ def draw() -> None:
         first_fault(OUT / "first_fault.png")
     if not (OUT / "paper" / "source.md").is_file():
         paper(OUT / "paper")
+    severity(HERE / "figures" / "severity.json", OUT / "severity.png")
+
+
+def severity(record: Path, target: Path) -> None:
+    """Accuracy against severity, each method, as the benchmark measured it."""
+    import json
+
+    from studies.figures import severity_png
+
+    figures = json.loads(record.read_text())
+    title = f"fitted on {figures['trained_on']} (0.1); tested on Profiles 3 + 4"
+    severity_png(figures["accuracy"], title, target)

@@ -187,6 +187,18 @@ class Dataset:
     def ledger(self, pattern: int) -> list[dict]:
         return json.loads((self.run(pattern) / "faults.json").read_text())
 
+    def severity(self) -> np.ndarray:
+        """Each pattern's severity of its fault (its label's) from its run's ledger; NaN for
+        nominal and for a fault without one (a message fault)."""
+        out = np.full(len(self), np.nan)
+        for case in np.unique(self.case):
+            rows = np.flatnonzero(self.case == case)
+            name = f"F{self.label[rows[0]]}"
+            for entry in self.ledger(rows[0]):
+                if entry["fault"] == name and "severity" in entry.get("params", {}):
+                    out[rows] = entry["severity"]
+        return out
+
     def alarms(self, pattern: int) -> list[dict]:
         """The bus monitor's alarms in the pattern's run (the same for all its copies)."""
         return case_records.read(self.path, self.cases[self.case[pattern]])["alarms"]

@@ -148,3 +148,22 @@ def confusion_png(confusion: np.ndarray, labels: list[str], title: str, path) ->
     ax.set(xlabel="predicted", ylabel="true", title=title)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
+
+
+def severity_png(accuracy: dict[str, dict[str, float]], title: str, path) -> Path:
+    """Each method's accuracy (%) against the faults' severity: ``{method: {Delta: %}}``."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    for method, points in accuracy.items():
+        deltas = sorted(points, key=float)
+        ax.plot([float(d) for d in deltas], [points[d] for d in deltas], "o-", label=method)
+    ax.set_xscale("log", base=2)
+    ticks = sorted({float(d) for points in accuracy.values() for d in points})
+    ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+    ax.set(xlabel="severity Delta of every sensor and parametric fault", ylabel="accuracy (%)")
+    ax.set(title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=110)

@@ -191,6 +191,9 @@ def transfer_study(
             f"DMFD on the {len(both)} patterns with several faults: all of them named in "
             f"{100 * np.mean(both):.1f} %, exactly them in {100 * np.mean(exact):.1f} %"
         )
+    best = max((n for n in record if "accuracy" in record[n]), key=lambda n: record[n]["accuracy"])
+    sizes, record["severity"] = severity_study(train, test, P, fitted[best].predict(Pt), out)
+    rows += ["", f"the severity of each pattern, as the fault {best} names (wrote {out}):", sizes]
     out.mkdir(parents=True, exist_ok=True)
     with atomic_write(out / "transfer.json") as f:
         json.dump(
@@ -200,3 +203,48 @@ def transfer_study(
         )
     head = f"trained on {', '.join(str(d.path) for d in train)}; tested on {test.path}"
     return "\n".join([head, f"{'method':<36}{'accuracy':>10}   confused", *rows]), record
+
+
+def severity_study(train: Sequence[Dataset], test: Dataset, P, named, out: Path):
+    """The estimated severity (`diagnosis.severity`) of each test pattern as the fault it was
+    named, beside its ledger's, in ``out/severity.csv``; per fault, the mean estimate and the
+    mean absolute error over the patterns named right."""
+    from diagnosis.severity import SeverityEstimator
+
+    y = np.concatenate([d.label for d in train]).astype(int)
+    truth = np.concatenate([d.severity() for d in train])
+    estimate = (
+        SeverityEstimator(layout_of(test)).fit(P, y, truth).predict(pattern_matrix(test), named)
+    )
+    ledger, yt = test.severity(), test.label.astype(int)
+
+    def cell(v):
+        return "" if np.isnan(v) else f"{v:.5g}"
+
+    lines = ["pattern,case,fault,named,severity,estimated"]
+    faults, names = class_names(yt), class_names(named)
+    for i in range(len(test)):
+        case = test.cases[test.case[i]]
+        lines.append(f"{i},{case},{faults[i]},{names[i]},{cell(ledger[i])},{cell(estimate[i])}")
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_write(out / "severity.csv") as f:
+        f.write("\n".join(lines) + "\n")
+    record, text = {}, [f"{'fault':<7}{'severity':>9}{'estimated':>11}{'MAE':>8}   named right"]
+    for c in np.unique(yt[np.isfinite(ledger)]):
+        right = (yt == c) & (named == c) & np.isfinite(estimate)
+        if not right.any():
+            continue
+        mae = float(np.mean(np.abs(estimate[right] - ledger[right])))
+        mean = float(np.mean(estimate[right]))
+        name = class_names([c])[0]
+        record[name] = {
+            "severity": float(np.mean(ledger[right])),
+            "estimated": round(mean, 4),
+            "mae": round(mae, 4),
+            "patterns": int(right.sum()),
+        }
+        text.append(
+            f"{name:<7}{np.mean(ledger[right]):>9.3g}{mean:>11.3f}{mae:>8.3f}   "
+            f"{right.sum()}/{(yt == c).sum()}"
+        )
+    return "\n".join(text), record

@@ -89,8 +89,16 @@ def test_the_5x2cv_tests_match_their_definitions():
 
 def test_trained_on_one_drive_cycle_tested_on_another(both, tmp_path_factory):
     unseen = make(tmp_path_factory.mktemp("unseen"), ["profile4"], copies=2)
-    text, record = transfer_study([both], unseen, tmp_path_factory.mktemp("t"))
+    out = tmp_path_factory.mktemp("t")
+    text, record = transfer_study([both], unseen, out)
     assert record["Signature + SVM"]["accuracy"] >= 85, text
+    # the severity of each pattern as the best method names it, against the ledger's 0.1
+    sizes = record["severity"]
+    assert set(sizes) <= {"F3", "F7", "F14"} and "F3" in sizes, text  # the message faults: none
+    assert sizes["F3"]["severity"] == 0.1 and sizes["F3"]["mae"] < 0.02, sizes
+    rows = (out / "severity.csv").read_text().splitlines()
+    assert rows[0] == "pattern,case,fault,named,severity,estimated" and len(rows) == len(unseen) + 1
+    assert any(r.split(",")[2] == "F9" and r.endswith(",,") for r in rows[1:])
 
 
 def test_dmfd_names_both_of_two_simultaneous_faults(both, tmp_path_factory):
