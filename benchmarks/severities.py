@@ -109,7 +109,8 @@ def choose(args) -> None:
                 best = (float(np.mean(accs)), name, named)
             print(f"{name:<36}{accs[0]:6.1f} %{accs[1]:6.1f} %   {', '.join(wrong[:8])}")
         _, name, named = best
-        text, _ = severity_study([train], proxy, P, named, proxy.path / "diagnosis")
+        fit = (P, y, train.severity())
+        text, _ = severity_study(fit, proxy, Pt, proxy.severity(), named, proxy.path / "diagnosis")
         print(f"the severity of each pattern, as {name} names its fault:\n{text}")
     table(accuracy, args.severities)
 

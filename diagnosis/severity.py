@@ -24,8 +24,9 @@ import numpy as np
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
+from diagnosis.dmfd import DMFDClassifier
 from diagnosis.features import ACCELERATION, REFERENCE, RESIDUALS, blocks, cycles
-from diagnosis.outcomes import EPOCH, TestBank, _epochs, from_detection
+from diagnosis.outcomes import EPOCH, _epochs, from_detection
 from diagnosis.residuals import noise_variance
 
 
@@ -71,10 +72,10 @@ class SeverityEstimator(BaseEstimator):
         self.epoch = epoch
         self.margin = margin
 
-    def _deviation(self, X) -> np.ndarray:
-        s, weights = size_statistics(X, self.layout, self.epoch)
-        after = from_detection(self.tests_.outcomes(X))
-        return (_average(s, weights, after) - self.center_) / self.scale_
+    def _deviation(self, sizes, outcomes) -> np.ndarray:
+        """The standardised size statistics from the detection on, from `size_statistics`
+        and the tests' outcomes of the same patterns."""
+        return (_average(*sizes, from_detection(outcomes)) - self.center_) / self.scale_
 
     def fit(self, X, y, severity):
         X, y = np.asarray(X), np.asarray(y)
@@ -82,12 +83,14 @@ class SeverityEstimator(BaseEstimator):
         nominal = y == 0
         if not nominal.any():
             raise ValueError("the severity estimate learns its scale from nominal patterns (0)")
-        self.tests_ = TestBank(self.layout, self.epoch, self.margin, "given-bias", False, 1.0, True)
-        self.tests_.fit(X, np.where(nominal, 0, 1))
-        base = _average(*size_statistics(X[nominal], self.layout, self.epoch))
+        # DMFD's tests, whatever its defaults: they find the detection epoch
+        self.tests_ = DMFDClassifier(self.layout, self.epoch, self.margin)._test_bank()
+        outcomes = self.tests_.fit_outcomes(X, np.where(nominal, 0, 1))
+        s, weights = sizes = size_statistics(X, self.layout, self.epoch)
+        base = _average(s[nominal], weights[nominal])
         self.center_ = np.median(base, axis=0)
         self.scale_ = np.maximum(base.std(axis=0), 1e-12)
-        d = self._deviation(X)
+        d = self._deviation(sizes, outcomes)
         self.key_, self.gain_ = {}, {}
         for c in np.unique(y[~nominal & np.isfinite(severity)]):
             rows = (y == c) & np.isfinite(severity)
@@ -103,7 +106,8 @@ class SeverityEstimator(BaseEstimator):
     def predict(self, X, classes) -> np.ndarray:
         """The estimated severity of each pattern of ``X`` as a fault of ``classes``."""
         check_is_fitted(self, "gain_")
-        d = self._deviation(np.asarray(X))
+        X = np.asarray(X)
+        d = self._deviation(size_statistics(X, self.layout, self.epoch), self.tests_.outcomes(X))
         out = np.full(len(d), np.nan)
         for i, c in enumerate(np.asarray(classes).astype(int)):
             if c in self.key_:

@@ -185,7 +185,10 @@ class Dataset:
         return case_records.run_folder(self.path, self.cases[self.case[pattern]])
 
     def ledger(self, pattern: int) -> list[dict]:
-        return json.loads((self.run(pattern) / "faults.json").read_text())
+        path = self.run(pattern) / "faults.json"
+        if not path.is_file():
+            raise ConfigError(f"{path}: no fault ledger (the case's run folder was removed?)")
+        return json.loads(path.read_text())
 
     def severity(self) -> np.ndarray:
         """Each pattern's severity of its fault (its label's) from its run's ledger; NaN for

@@ -159,11 +159,15 @@ def transfer_study(
     P = np.vstack([pattern_matrix(d) for d in train])
     y = np.concatenate([d.label for d in train]).astype(int)
     Pt, yt = pattern_matrix(test), test.label.astype(int)
-    rows, record, fitted = [], {}, {}
+    try:  # read first: a missing ledger is said before the methods are fitted
+        truth = np.concatenate([d.severity() for d in train]), test.severity()
+    except ConfigError as exc:
+        truth = f"no severity estimate: {exc}"
+    rows, record, fitted, named = [], {}, {}, {}
     for n, model in pick(names, layout_of(test)).items():
         fitted[n] = model.fit(P, y)
         start = time.perf_counter()
-        predicted = model.predict(Pt)
+        named[n] = predicted = model.predict(Pt)
         elapsed = (time.perf_counter() - start) / len(Pt)
         acc = float(np.mean(predicted == yt))
         wrong = sorted(
@@ -178,22 +182,20 @@ def transfer_study(
     multi = [len(f) > 1 for f in test.fault_sets()]
     if any(multi):
         dmfd = fitted.get("DMFD") or pick(["DMFD"], layout_of(test))["DMFD"].fit(P, y)
-        found = dmfd.predict_faults(Pt)
-        truth = test.fault_sets()
-        both = [t <= f for t, f, m in zip(truth, found, multi, strict=True) if m]
-        exact = [t == f for t, f, m in zip(truth, found, multi, strict=True) if m]
-        record["DMFD, several faults"] = {
-            "patterns": len(both),
-            "all_named": round(100 * float(np.mean(both)), 2),
-            "exactly": round(100 * float(np.mean(exact)), 2),
-        }
-        rows.append(
-            f"DMFD on the {len(both)} patterns with several faults: all of them named in "
-            f"{100 * np.mean(both):.1f} %, exactly them in {100 * np.mean(exact):.1f} %"
+        record["DMFD, several faults"], line = several_faults(dmfd, test, Pt, multi)
+        rows.append(line)
+    best = max(named, key=lambda n: record[n]["accuracy"])
+    if isinstance(truth, str):
+        rows += ["", truth]
+    else:
+        sizes, record["severity"] = severity_study(
+            (P, y, truth[0]), test, Pt, truth[1], named[best], out
         )
-    best = max((n for n in record if "accuracy" in record[n]), key=lambda n: record[n]["accuracy"])
-    sizes, record["severity"] = severity_study(train, test, P, fitted[best].predict(Pt), out)
-    rows += ["", f"the severity of each pattern, as the fault {best} names (wrote {out}):", sizes]
+        rows += [
+            "",
+            f"the severity of each pattern, as the fault {best} names (wrote {out}):",
+            sizes,
+        ]
     out.mkdir(parents=True, exist_ok=True)
     with atomic_write(out / "transfer.json") as f:
         json.dump(
@@ -205,18 +207,15 @@ def transfer_study(
     return "\n".join([head, f"{'method':<36}{'accuracy':>10}   confused", *rows]), record
 
 
-def severity_study(train: Sequence[Dataset], test: Dataset, P, named, out: Path):
-    """The estimated severity (`diagnosis.severity`) of each test pattern as the fault it was
-    named, beside its ledger's, in ``out/severity.csv``; per fault, the mean estimate and the
+def severity_study(fit, test: Dataset, Pt, ledger, named, out: Path) -> tuple[str, dict]:
+    """The estimated severity (`diagnosis.severity`), fitted on ``fit`` (pattern rows, classes,
+    severities), of each of ``test``'s patterns (rows ``Pt``) as the fault it was ``named``,
+    beside its ``ledger``'s, in ``out/severity.csv``; per fault, the mean estimate and the
     mean absolute error over the patterns named right."""
     from diagnosis.severity import SeverityEstimator
 
-    y = np.concatenate([d.label for d in train]).astype(int)
-    truth = np.concatenate([d.severity() for d in train])
-    estimate = (
-        SeverityEstimator(layout_of(test)).fit(P, y, truth).predict(pattern_matrix(test), named)
-    )
-    ledger, yt = test.severity(), test.label.astype(int)
+    estimate = SeverityEstimator(layout_of(test)).fit(*fit).predict(Pt, named)
+    yt = test.label.astype(int)
 
     def cell(v):
         return "" if np.isnan(v) else f"{v:.5g}"
@@ -248,3 +247,21 @@ def severity_study(train: Sequence[Dataset], test: Dataset, P, named, out: Path)
             f"{right.sum()}/{(yt == c).sum()}"
         )
     return "\n".join(text), record
+
+
+def several_faults(dmfd, test: Dataset, Pt, multi: list[bool]) -> tuple[dict, str]:
+    """How often a fitted DMFD names all of the faults, and exactly them, of the patterns
+    with several (``multi``)."""
+    found = dmfd.predict_faults(Pt)
+    truth = test.fault_sets()
+    both = [t <= f for t, f, m in zip(truth, found, multi, strict=True) if m]
+    exact = [t == f for t, f, m in zip(truth, found, multi, strict=True) if m]
+    record = {
+        "patterns": len(both),
+        "all_named": round(100 * float(np.mean(both)), 2),
+        "exactly": round(100 * float(np.mean(exact)), 2),
+    }
+    return record, (
+        f"DMFD on the {len(both)} patterns with several faults: all of them named in "
+        f"{100 * np.mean(both):.1f} %, exactly them in {100 * np.mean(exact):.1f} %"
+    )

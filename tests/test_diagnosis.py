@@ -99,6 +99,11 @@ def test_trained_on_one_drive_cycle_tested_on_another(both, tmp_path_factory):
     rows = (out / "severity.csv").read_text().splitlines()
     assert rows[0] == "pattern,case,fault,named,severity,estimated" and len(rows) == len(unseen) + 1
     assert any(r.split(",")[2] == "F9" and r.endswith(",,") for r in rows[1:])
+    # a case's ledger gone: said in one line, the methods' figures still made
+    (unseen.run(len(unseen) - 1) / "faults.json").unlink()
+    text, record = transfer_study([both], unseen, out, ["Signature + SVM"])
+    assert "severity" not in record and record["Signature + SVM"]["accuracy"] >= 85, text
+    assert text.splitlines()[-1].startswith("no severity estimate: ") and "no fault ledger" in text
 
 
 def test_dmfd_names_both_of_two_simultaneous_faults(both, tmp_path_factory):

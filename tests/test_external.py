@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 from support import rbs_cmd
 from test_backends import frames
-from test_silkit import in_process, rbs, registry
+from test_silkit import in_process, rbs, registry, run_on_a_registry
 
 from cosim.bus import DEFAULT_CHANNEL
 from scenarios.plan import build
@@ -114,18 +114,13 @@ def test_an_external_node_that_goes_silent_is_named(silkit, silkit_py, tmp_path,
 
 @pytest.mark.slow
 def test_an_external_node_that_never_comes_is_named(silkit, tmp_path):
-    reg = registry(silkit)
-    try:
-        args = ("--bus", "silkit", "--registry", reg.uri, "--external", "bcu", "--wait", "3")
-        done = rbs("run", "profile1", *args, "--out", str(tmp_path), timeout=60)
-    finally:
-        reg.close()
+    done, uri = run_on_a_registry(silkit, tmp_path, "--external", "bcu", "--wait", "3")
     assert done.returncode == 2
     assert done.stderr.strip().splitlines()[-1] == (
         f"rbs run: error: participant(s) bcu (external) did not come up in 3 s (started? on "
-        f"the SIL Kit registry {reg.uri}?)"
+        f"the SIL Kit registry {uri}?)"
     )
-    assert f"for the external participant(s) bcu on the SIL Kit registry {reg.uri}" in done.stderr
+    assert f"for the external participant(s) bcu on the SIL Kit registry {uri}" in done.stderr
 
 
 @pytest.mark.slow

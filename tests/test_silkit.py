@@ -68,6 +68,17 @@ def registry(silkit):
     return Registry(load(silkit.library))
 
 
+def run_on_a_registry(silkit, out, *args: str) -> tuple[subprocess.CompletedProcess, str]:
+    """``rbs run profile1 --bus silkit ARGS`` on a registry of its own, closed after: the run
+    and the registry's URI."""
+    reg = registry(silkit)
+    try:
+        args = ("--bus", "silkit", "--registry", reg.uri, *args, "--out", str(out))
+        return rbs("run", "profile1", *args, timeout=60), reg.uri
+    finally:
+        reg.close()
+
+
 def test_sil_kit_monitor_lists_the_participants_and_joining_changes_nothing(silkit, tmp_path):
     reg = registry(silkit)
     monitor = subprocess.Popen(
@@ -122,16 +133,11 @@ def test_participants_started_by_hand_join_a_run_that_waits_for_them(silkit, tmp
 
 
 def test_a_participant_that_never_comes_is_named(silkit, tmp_path):
-    reg = registry(silkit)
-    try:
-        args = ("--bus", "silkit", "--registry", reg.uri, "--nodes", "external", "--wait", "3")
-        done = rbs("run", "profile1", *args, "--out", str(tmp_path), timeout=60)
-    finally:
-        reg.close()
+    done, uri = run_on_a_registry(silkit, tmp_path, "--nodes", "external", "--wait", "3")
     assert done.returncode == 2
     assert done.stderr.strip().splitlines()[-1] == (
         f"rbs run: error: participant(s) all did not come up in 3 s (started? on the SIL Kit "
-        f"registry {reg.uri}?)"
+        f"registry {uri}?)"
     )
 
 
