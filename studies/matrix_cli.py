@@ -26,7 +26,7 @@ def add_matrix_command(sub: argparse._SubParsersAction) -> None:
         description="Run every profile x (nominal + every fault) and write the residual tensor "
         "X (patterns x 25 signals x samples) with its labels to DATASET/dataset.zarr, one run "
         "folder per case; each pattern is a noise copy of a run (sensor noise of variance "
-        "0.6 %% of the signal's square, SNR 22.2 dB). The default is the paper's: profiles 1 "
+        "0.6 % of the signal's square, SNR 22.2 dB). The default is the paper's: profiles 1 "
         "and 2, 17 cases, 1400 s, 6 copies: 204 patterns. Cases run in parallel on a local process "
         "pool, or on a Dask cluster with --scheduler. A killed matrix resumes where it "
         "stopped when run again with the same options. Then the bus monitor is scored "
