@@ -9,7 +9,7 @@ counters, periods, ages, the hook chain, counting bad frames.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
@@ -129,6 +129,23 @@ class Hook:
     def sees_tx(self) -> bool:
         """Whether `on_tx` may change or drop a frame (as `sees_rx`)."""
         return type(self).on_tx is not Hook.on_tx
+
+    def tx_messages(self) -> frozenset[str] | None:
+        """The messages (DBC names) whose frames `on_tx` may change or drop, asked after
+        `on_start`; None, by default: any. The runtime passes it no frame of another."""
+        return None
+
+
+def tx_taken(hooks: Iterable[Hook]) -> frozenset[str] | None:
+    """The messages whose frames go through the ``hooks``' on_tx (none without hooks);
+    None where a hook takes every frame."""
+    taken: frozenset[str] = frozenset()
+    for hook in hooks:
+        names = hook.tx_messages()
+        if names is None:
+            return None
+        taken |= names
+    return taken
 
 
 @runtime_checkable

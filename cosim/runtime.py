@@ -20,7 +20,7 @@ import can
 from cosim.codec import Database, FrameCodec
 from cosim.compiled import KERNEL
 from cosim.frames import NATIVE, make_frame
-from cosim.node import Hook, Inputs, Node, NodeContext
+from cosim.node import Hook, Inputs, Node, NodeContext, tx_taken
 
 #: Received-frame problems a runtime counts (and logs the first few of).
 PROBLEMS = ("unknown_id", "malformed", "remote_or_error")
@@ -89,13 +89,19 @@ class NodeRuntime:
         """Frames sent go to ``log`` (a list of the kernel's: ``(frame, tag)`` pairs, or
         frames with no tag) rather than through the bus's send; None: the bus again."""
         self._log, self._tag = log, tag
-        if self._sender is not None and not self._tx_hooks:
+        if self._sender is not None and self._taken is not None:
             self._sender.sink(log, tag)
+
+    def _hooked_entries(self) -> tuple[bool, ...] | None:
+        """Whether each message of the plan goes through the hooks' on_tx; None: all do."""
+        taken = self._taken
+        return None if taken is None else tuple(e[1] in taken for e in self._native_plan)
 
     def start(self, ctx: NodeContext) -> None:
         self.node.start(ctx)
         for hook in self.hooks:
             hook.on_start(self)
+        self._taken = tx_taken(self._tx_hooks)  # the messages through the hooks (None: all)
         if KERNEL is not None and NATIVE:
             # a node watching frames undecoded (the monitor): on_frame from the port
             watches = self._wants_frames and not self._rx_hooks and not self.node.decode_frames
@@ -124,8 +130,9 @@ class NodeRuntime:
                 self._outbox,
                 self._flush,
                 self._on_tick if self.hooks else None,
+                self._hooked_entries(),
             )
-            if not self._tx_hooks:
+            if self._taken is not None:  # it logs the frames no hook takes
                 self._sender.sink(self._log, self._tag)
 
     def transmitter(self):
@@ -168,12 +175,8 @@ class NodeRuntime:
         last_tick, last_frame = inputs.last_tick, inputs.frames
         for frame in frames:
             entry = subscribed.get(frame.arbitration_id)
-            if (
-                entry is None
-                or frame.is_extended_id
-                or frame.is_remote_frame
-                or frame.is_error_frame
-            ):
+            odd = frame.is_extended_id or frame.is_remote_frame or frame.is_error_frame
+            if entry is None or odd:
                 self._general(tick, (frame,))  # the general path sorts these out
                 continue
             name, decode_into = entry
@@ -191,12 +194,8 @@ class NodeRuntime:
         caller has counted them)."""
         inputs = self.inputs
         inputs.tick = tick
-        standard, rx, hooks, decode = (
-            self.db.by_standard_id,
-            self._rx,
-            self._rx_hooks,
-            self.node.decode_frames,
-        )
+        standard, rx, hooks = self.db.by_standard_id, self._rx, self._rx_hooks
+        decode = self.node.decode_frames
         values, last_tick, last_frame = inputs.values, inputs.last_tick, inputs.frames
         on_frame = self.node.on_frame if self._wants_frames else None
         for frame in frames:
@@ -283,8 +282,9 @@ class NodeRuntime:
             hook.on_tick(tick, t)
 
     def _hooked(self, frame: can.Message) -> None:
-        """A frame the compiled sender made, through the hooks' on_tx, then sent."""
-        self._send(frame, run_hooks=True)
+        """A frame the compiled sender made, through the hooks that take it, then sent."""
+        taken, codec = self._taken, self.db.by_id.get((frame.arbitration_id, frame.is_extended_id))
+        self._send(frame, run_hooks=taken is None or (codec is not None and codec.name in taken))
 
     def _flush(self) -> int:
         """Sends the extra frames of this tick (`output`), after the node's own."""
@@ -297,7 +297,7 @@ class NodeRuntime:
     def _send_due(self, tick: int, t: float, out) -> int:
         """The messages due this tick (the compiled `Sender` does the same without hooks)."""
         sent = 0
-        alive, send, hooks = self._alive, self._put, self._tx_hooks
+        alive, send, hooks, taken = self._alive, self._put, self._tx_hooks, self._taken
         for period, name, frame_id, extended, encode, counter in self._plan:
             if tick % period:
                 continue
@@ -308,7 +308,7 @@ class NodeRuntime:
                 values[counter] = alive[counter]
                 alive[counter] = (alive[counter] + 1) & 0xFF
             frame = make_frame(t, frame_id, extended, encode(values))
-            if hooks:
+            if hooks and (taken is None or name in taken):
                 sent += self._send(frame, run_hooks=True)
             else:
                 send(frame)

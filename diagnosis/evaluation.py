@@ -29,6 +29,7 @@ from sklearn.svm import SVC
 from diagnosis.dmatrix import DMatrixClassifier
 from diagnosis.dmfd import DMFDClassifier
 from diagnosis.features import COUNTERS, RATES, Select, Wavelet, Windowed
+from diagnosis.memo import frozen
 from diagnosis.mpls import MPLS
 from diagnosis.outcomes import Coupling, Signature
 
@@ -187,7 +188,10 @@ def side_by_side(calls: list, workers: int):
 
 def _fold(P, y, candidates, train, test) -> dict[str, tuple[np.ndarray, float, float]]:
     """One fold: each candidate's predictions on the test half and `timed_predict`'s times."""
-    P_train, P_test = P[train], P[test]  # one copy of each half, for every method
+    # one copy of each half for every method. The training half is read-only, so that what
+    # several methods compute of it is computed once (`diagnosis.memo`); the test half is not,
+    # so that each method's test time is its own, everything from the rows on.
+    P_train, P_test = frozen(P[train]), P[test]
     return {
         name: timed_predict(clone(proto).fit(P_train, y[train]), P_test)
         for name, proto in candidates.items()

@@ -21,6 +21,7 @@ from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from cosim.measurement import SAMPLE_PERIOD as PERIOD
+from diagnosis.memo import recall
 from diagnosis.residuals import SPEED, acceleration, noise_scale
 
 RESIDUALS, RATES, COUNTERS, REFERENCE = "residuals", "rates", "counters", "reference"
@@ -93,7 +94,9 @@ def cycles(x: np.ndarray, layout) -> np.ndarray:
 
 
 class PatternTransform(TransformerMixin, BaseEstimator):
-    """A transform of each pattern row on its own: nothing to learn but the row length."""
+    """A transform of each pattern row on its own: nothing to learn but the row length. So
+    the same rows give the same result whatever instance transforms them, which is computed
+    once for read-only rows (`diagnosis.memo`)."""
 
     def fit(self, X, y=None):
         validate_data(self, X, reset=True)
@@ -101,7 +104,9 @@ class PatternTransform(TransformerMixin, BaseEstimator):
 
     def transform(self, X):
         check_is_fitted(self, "n_features_in_")
-        return self._rows(validate_data(self, X, reset=False))
+        what = (type(self).__module__, type(self).__qualname__, self.n_features_in_)
+        key = (*what, tuple(sorted(self.get_params(deep=False).items())))
+        return recall(X, key, lambda: self._rows(validate_data(self, X, reset=False)))
 
     def _rows(self, X: np.ndarray) -> np.ndarray:
         raise NotImplementedError

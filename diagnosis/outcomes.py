@@ -35,6 +35,7 @@ from diagnosis.features import (
     PatternTransform,
     blocks,
 )
+from diagnosis.memo import remembered
 from diagnosis.residuals import DELTA, noise_variance
 
 EPOCH = 50.0  # s
@@ -46,6 +47,7 @@ def _epochs(samples: int, epoch: float) -> tuple[int, int]:
     return per, max(1, samples // per)
 
 
+@remembered
 def statistics(X, layout, epoch: float = EPOCH) -> tuple[np.ndarray, list[str]]:
     """The tests' statistics, (patterns, statistics, epochs), and the side each fails on
     ("high", "low" or "both"; "event": high, and once is telling): per signal the relative
@@ -182,6 +184,7 @@ class TestBank(BaseEstimator):
         return o
 
 
+@remembered
 def bias_unresolved(X, layout, epoch: float, bias: float) -> np.ndarray:
     """(patterns, signals, epochs): True where an epoch's relative-bias estimate of a signal
     has a noise standard error above ``bias`` (or the signal is zero throughout)."""
@@ -220,6 +223,7 @@ class Signature(PatternTransform):
         return np.median(s, axis=2)
 
 
+@remembered
 def coupling(X, layout, epoch: float | None = None) -> np.ndarray:
     """How much of each residual moves with the reference vehicle's acceleration a, as a z
     score: the noise-weighted least-squares slope of r on a divided by its standard error
@@ -262,6 +266,7 @@ def _coupling(b, e: int, per: int) -> np.ndarray:
     return np.where(den > 0, num / np.maximum(den, 1e-300), 0.0)
 
 
+@remembered
 def coupling_given_bias(X, layout, epoch: float | None = None) -> np.ndarray:
     """`coupling` with the residual's relative bias taken out: the z of the acceleration's
     coefficient gamma when the residual is regressed on the reference and the acceleration

@@ -34,6 +34,9 @@ class SensorBias(FaultScript):
             return self.change(frame, **{self.signal: lambda x: x * self._gain})
         return frame
 
+    def acts_on(self) -> frozenset[str]:
+        return frozenset([self.message])
+
 
 class ParameterChange(FaultScript):
     """A plant parameter becomes ``nominal (1 + severity)`` (eq. 30) from onset to end; at
@@ -87,6 +90,9 @@ class _MessageFault(FaultScript):
             self.messages = {
                 m for m in sent if self.db.attribute(m, "TableMessage") == self.table_message
             }
+
+    def acts_on(self) -> frozenset[str]:
+        return frozenset(self.messages)
 
 
 class Drop(_MessageFault):

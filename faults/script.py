@@ -177,6 +177,11 @@ class FaultScript:
         """A message the node sends; return it, a changed frame, or None to drop it."""
         return frame
 
+    def acts_on(self) -> frozenset[str] | None:
+        """The messages whose frames `on_tx` may change or drop (asked after `on_start`), so
+        that the node sends the others without calling it; None, by default: any."""
+        return None
+
     def output(self, frame: can.Message) -> None:
         """Sends an extra frame in this tick."""
         assert self.runtime is not None
@@ -267,6 +272,9 @@ class _Adapter(Hook):
     def sees_tx(self) -> bool:
         """Whether the script has an `on_tx` of its own."""
         return type(self.script).on_tx is not FaultScript.on_tx
+
+    def tx_messages(self) -> frozenset[str] | None:
+        return self.script.acts_on()
 
 
 def describe(exc: BaseException) -> str:

@@ -9,7 +9,7 @@ from support import vehicle_db
 
 from cosim.bus import BusSpec
 from cosim.frames import canonical, rx_filters
-from cosim.lockstep import drain
+from cosim.lockstep import drain, run_in_process
 from cosim.node import Hook, Inputs, Node, NodeContext
 from cosim.recorder import Recorder
 from cosim.runtime import NodeRuntime
@@ -125,6 +125,46 @@ class BackToBack:
         assert talker.counts["tx_dropped"] == 2
         assert listener.inputs.get("Motor1_Torque_Demand") == pytest.approx(2 * 10.09, abs=0.04)
         assert talker.sent == 11 + 6 + 1  # the extra frame went out too
+
+
+class DropBattery(Hook):
+    """Drops the battery's frames, naming its message: it is given no other."""
+
+    def __init__(self):
+        self.given = []
+
+    def on_tx(self, frame):
+        self.given.append(frame.arbitration_id)
+        return None
+
+    def tx_messages(self):
+        return frozenset({"BattParam_ECU"})
+
+
+def test_a_hook_naming_its_messages_is_given_their_frames_alone():
+    """On the compiled sender (run_in_process) and on the Python path (`run`) alike, the
+    hook sees the 100 ms battery frames only; they are dropped, and the others go out."""
+    hook = DropBattery()
+    spec = BusSpec("rbs_local", channel="test-taken")
+    nodes = [Talker(), Listener()]
+    buses = [spec.open(rx_filters(DB, n.rx)) for n in nodes]
+    rts = [
+        NodeRuntime(n, DB, b, 0.01, hooks=h)
+        for n, b, h in zip(nodes, buses, [[hook], []], strict=True)
+    ]
+    try:
+        for rt in rts:
+            rt.start(NodeContext(dt=0.01, seed=0))
+        run_in_process(rts, 21)
+    finally:
+        for b in buses:
+            b.shutdown()
+    talker, listener = rts
+    assert hook.given == [2, 2, 2] and talker.counts["tx_dropped"] == 3
+    assert listener.received == 21 + 11 and not listener.inputs.received("BattParam_ECU")
+    python = DropBattery()
+    talker, listener = run([Talker(), Listener()], 21, "rbs_local", {"talker": [python]})
+    assert python.given == hook.given and listener.rx_count == 20 + 10
 
 
 class TestRbsLocal(BackToBack):

@@ -481,6 +481,7 @@ typedef struct {
     PyObject *outbox; /* the runtime's list of extra frames: flush() sends them */
     PyObject *flush;
     PyObject *before; /* the hooks' on_tick(tick, t) before the step, or None */
+    PyObject *hooked; /* a bool a plan entry: its frames to the sink even with a log; or None */
     Py_ssize_t sent;
 } SenderObject;
 
@@ -495,6 +496,7 @@ static int Sender_traverse(SenderObject *self, visitproc visit, void *arg) {
     Py_VISIT(self->outbox);
     Py_VISIT(self->flush);
     Py_VISIT(self->before);
+    Py_VISIT(self->hooked);
     return 0;
 }
 
@@ -509,6 +511,7 @@ static int Sender_clear(SenderObject *self) {
     Py_CLEAR(self->outbox);
     Py_CLEAR(self->flush);
     Py_CLEAR(self->before);
+    Py_CLEAR(self->hooked);
     return 0;
 }
 
@@ -521,13 +524,20 @@ static void Sender_dealloc(SenderObject *self) {
 static PyObject *Sender_vectorcall(PyObject *self, PyObject *const *args, size_t nargsf,
                                    PyObject *kwnames);
 
-/* Sender(step, inputs, dt, plan, alive, sink, outbox, flush[, before]) */
+/* Sender(step, inputs, dt, plan, alive, sink, outbox, flush[, before[, hooked]]) */
 static PyObject *Sender_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
     PyObject *step, *inputs, *plan, *alive, *sink, *outbox, *flush, *before = Py_None;
+    PyObject *hooked = Py_None;
     double dt;
-    if (!PyArg_ParseTuple(args, "OOdO!O!OO!O|O", &step, &inputs, &dt, &PyTuple_Type, &plan,
-                          &PyDict_Type, &alive, &sink, &PyList_Type, &outbox, &flush, &before))
+    if (!PyArg_ParseTuple(args, "OOdO!O!OO!O|OO", &step, &inputs, &dt, &PyTuple_Type, &plan,
+                          &PyDict_Type, &alive, &sink, &PyList_Type, &outbox, &flush, &before,
+                          &hooked))
         return NULL;
+    if (hooked != Py_None &&
+        (!PyTuple_CheckExact(hooked) || PyTuple_GET_SIZE(hooked) != PyTuple_GET_SIZE(plan))) {
+        PyErr_SetString(PyExc_TypeError, "Sender: hooked is None or a tuple as long as plan");
+        return NULL;
+    }
     SenderObject *self = (SenderObject *)type->tp_alloc(type, 0);
     if (self == NULL) return NULL;
     self->step = Py_NewRef(step);
@@ -539,6 +549,7 @@ static PyObject *Sender_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
     self->outbox = Py_NewRef(outbox);
     self->flush = Py_NewRef(flush);
     self->before = Py_NewRef(before);
+    self->hooked = Py_NewRef(hooked);
     self->log = Py_NewRef(Py_None);
     self->tag = Py_NewRef(Py_None);
     self->vectorcall = Sender_vectorcall;
@@ -546,7 +557,8 @@ static PyObject *Sender_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
 }
 
 /* sender(tick) -> frames made: t = tick dt, before(tick, t) if there is one, the node's
- * step(t, inputs), then its due messages as send_due sends them. */
+ * step(t, inputs), then its due messages as send_due sends them; those of a plan entry
+ * flagged in hooked go to the sink (the hooks) even where the others go to the log. */
 static PyObject *Sender_vectorcall(PyObject *callable, PyObject *const *args, size_t nargsf,
                                    PyObject *kwnames) {
     SenderObject *self = (SenderObject *)callable;
@@ -570,8 +582,11 @@ static PyObject *Sender_vectorcall(PyObject *callable, PyObject *const *args, si
     Py_ssize_t sent = 0;
     int failed = out == NULL;
     for (Py_ssize_t i = 0; i < PyTuple_GET_SIZE(self->plan) && !failed; i++) {
+        PyObject *log = self->log;
+        if (self->hooked != Py_None && PyTuple_GET_ITEM(self->hooked, i) == Py_True)
+            log = Py_None;
         int r = send_entry(PyTuple_GET_ITEM(self->plan, i), tick, t, out, self->alive,
-                           self->sink, self->log, self->tag);
+                           self->sink, log, self->tag);
         failed = r < 0;
         sent += r > 0;
     }
@@ -626,8 +641,8 @@ PyTypeObject SenderType = {
     .tp_call = PyVectorcall_Call,
     .tp_vectorcall_offset = offsetof(SenderObject, vectorcall),
     .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC | Py_TPFLAGS_HAVE_VECTORCALL,
-    .tp_doc = "Sender(step, inputs, dt, plan, alive, sink, outbox, flush[, before]): a "
-              "runtime's transmit phase",
+    .tp_doc = "Sender(step, inputs, dt, plan, alive, sink, outbox, flush[, before[, hooked]]): "
+              "a runtime's transmit phase",
     .tp_methods = Sender_methods,
     .tp_getset = Sender_getset,
     .tp_new = Sender_new,
