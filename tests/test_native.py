@@ -6,6 +6,7 @@ Where the helpers cannot be built here, the comparisons skip and say why; the pu
 code is then what every other test runs."""
 
 import ctypes
+import json
 import math
 import os
 import subprocess
@@ -22,6 +23,7 @@ from cosim.framebits import arbitration_key
 from cosim.traces import digest
 from plant.instance import Plant
 from plant.stepper import CtypesStepper, _native, stepper
+from studies.dataset import load_dataset
 
 DB = vehicle_db()
 needs_kernel = pytest.mark.skipif(KERNEL is None, reason="the kernel's helper is not built here")
@@ -213,3 +215,30 @@ def test_a_run_gives_the_same_bytes_compiled_and_in_pure_python(name, tmp_path, 
     compiled = _run(RUNS[name], tmp_path / "compiled", pure=False)
     pure = _run(RUNS[name], tmp_path / "pure", pure=True)
     assert len(compiled) >= 3 and compiled == pure
+
+
+def _matrix(out, pure: bool) -> dict[str, str]:
+    env = dict(os.environ)
+    env.pop("RBS_PURE_PYTHON", None)
+    if pure:
+        env["RBS_PURE_PYTHON"] = "1"
+    args = ["--profiles", "profile1", "--faults", "F9", "F16", "--onset", "10"]
+    args += ["--duration", "30", "--noise-copies", "1", "--out", str(out)]
+    done = subprocess.run(
+        rbs_cmd("matrix", *args), env=env, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    ds = load_dataset(out)
+    alarms = {p.name: json.loads(p.read_text())["alarms"] for p in (out / "cases").iterdir()}
+    return alarms | {"rates": ds.rates.tobytes(), "counters": ds.counters.tobytes()}
+
+
+@needs_kernel
+@pytest.mark.slow
+def test_the_monitors_watch_counts_and_checks_as_in_pure_python(tmp_path, fmu):
+    """A matrix case's monitor (its watch called by the port in C): the same counter alarms,
+    frame counts and alarm arrays as the Python watch, on message loss and stale data."""
+    compiled = _matrix(tmp_path / "compiled", pure=False)
+    pure = _matrix(tmp_path / "pure", pure=True)
+    assert len(compiled) == 5 and compiled == pure
+    assert {a["test"] for a in compiled["profile1-F9-onset10.json"]} >= {"counter"}

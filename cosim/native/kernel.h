@@ -9,6 +9,8 @@
  *   bits.c    a frame's length on the wire (cosim/framebits.py)
  *   wire.c    the timed bus of an in-process channel (cosim/timedbus.py)
  *   map.c     a small hash table for the two above
+ *   watch.c   the bus monitor's frame counts and alive-counter checks
+ *             (diagnosis/online/monitor.py)
  */
 #ifndef RBS_KERNEL_H
 #define RBS_KERNEL_H
@@ -57,6 +59,12 @@ extern PyTypeObject PortType;
 extern PyTypeObject SenderType;
 PyObject *ports_send_due(PyObject *module, PyObject *const *args, Py_ssize_t nargs);
 PyObject *ports_dispatch(PyObject *module, PyObject *const *args, Py_ssize_t nargs);
+
+/* watch.c */
+extern PyTypeObject WatchType;
+#define Watch_Check(op) Py_IS_TYPE(op, &WatchType)
+/* A frame taken by a watch: 0 done, -1 an error is set. */
+int watch_take(PyObject *watch, PyObject *tick, FrameView *v);
 
 /* wire.c */
 extern PyTypeObject WireType;

@@ -32,14 +32,16 @@ static struct PyModuleDef module = {
 
 PyMODINIT_FUNC PyInit__kernel(void) {
     if (PyType_Ready(&CodecType) < 0 || PyType_Ready(&PortType) < 0 ||
-        PyType_Ready(&WireType) < 0 || PyType_Ready(&SenderType) < 0 || ports_init() < 0)
+        PyType_Ready(&WireType) < 0 || PyType_Ready(&SenderType) < 0 ||
+        PyType_Ready(&WatchType) < 0 || ports_init() < 0)
         return NULL;
     PyObject *m = PyModule_Create(&module);
     if (m == NULL) return NULL;
     if (PyModule_AddObjectRef(m, "Codec", (PyObject *)&CodecType) < 0 ||
         PyModule_AddObjectRef(m, "Port", (PyObject *)&PortType) < 0 ||
         PyModule_AddObjectRef(m, "Wire", (PyObject *)&WireType) < 0 ||
-        PyModule_AddObjectRef(m, "Sender", (PyObject *)&SenderType) < 0) {
+        PyModule_AddObjectRef(m, "Sender", (PyObject *)&SenderType) < 0 ||
+        PyModule_AddObjectRef(m, "Watch", (PyObject *)&WatchType) < 0) {
         Py_DECREF(m);
         return NULL;
     }

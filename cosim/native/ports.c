@@ -8,7 +8,7 @@
  * take: extended, remote and error frames and unknown IDs, or every frame of a runtime with
  * hooks or an on_frame that decodes (`general`). A runtime whose node watches the frames
  * undecoded (the bus monitor) has its on_frame called from here (`on_frame`) for each frame
- * the fast path took, as the general path would. */
+ * the fast path took, as the general path would: a Watch (watch.c) without a Python call. */
 #include "kernel.h"
 
 #include <stddef.h>
@@ -142,6 +142,13 @@ static int take(PortObject *p, PyObject *tick, PyObject *frame) {
             r = take_entry(p, tick, frame, &v, entry) < 0 ? -1 : 1;
         else if (PyErr_Occurred())
             r = -1;
+    }
+    if (r == 1 && p->on_frame != Py_None && Watch_Check(p->on_frame)) { /* no Python call */
+        if (PyObject_SetAttr(p->inputs, tick_name, tick) < 0 ||
+            watch_take(p->on_frame, tick, &v) < 0)
+            r = -1;
+        frame_release(&v);
+        return r;
     }
     frame_release(&v);
     if (r == 1 && p->on_frame != Py_None) { /* as the general path: the tick, then on_frame */

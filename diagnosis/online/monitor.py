@@ -27,6 +27,7 @@ import can
 import numpy as np
 
 from cosim.codec import Database
+from cosim.compiled import KERNEL
 from cosim.framebits import frame_bits
 from cosim.node import Inputs, Node, NodeContext
 from cosim.timedbus import DEFAULT_BITRATE
@@ -52,15 +53,56 @@ class Alarm:
 
 
 class _Stream:
-    """One message as the monitor follows it: frames counted in the window, the last alive
-    counter, whether the window has had its counter alarm."""
+    """One message as the monitor follows it: its name, ID, length and counter byte."""
 
-    __slots__ = ("name", "id", "extended", "length", "byte", "count", "last", "flagged")
+    __slots__ = ("name", "id", "extended", "length", "byte")
 
     def __init__(self, codec):
         self.name, self.id, self.extended = codec.name, codec.frame_id, codec.is_extended
         self.length, self.byte = codec.length, codec.counter_byte
-        self.count, self.last, self.flagged = 0, None, False
+
+
+class _Watch:
+    """The monitor's work on each frame: counted under its message's stream, and its alive
+    counter checked against the stream's last (``cosim._kernel.Watch`` does the same in C,
+    called from the port without a Python call). Called as a node's on_frame; a counter that
+    is not the last plus one (modulo 256) calls ``jump(tick, stream, last, counter)``, once a
+    stream a window while ``armed``."""
+
+    def __init__(self, std, ext, bytes_, lengths, armed: bool, jump):
+        self.std, self.ext = std, ext  # standard / extended ID -> stream number
+        self.byte, self.length = bytes_, lengths  # the counter's byte (-1: none), the length
+        self.count = [0] * len(bytes_)
+        self.last: list[int | None] = [None] * len(bytes_)
+        self.flagged = [False] * len(bytes_)
+        self.first: int | None = None  # the tick of the first frame counted
+        self.armed, self.jump = armed, jump
+
+    def __call__(self, tick: int, frame: can.Message, values=None) -> None:
+        i = (self.ext if frame.is_extended_id else self.std).get(frame.arbitration_id)
+        if i is None:
+            return
+        self.count[i] += 1
+        if self.first is None:
+            self.first = tick
+        data, byte = frame.data, self.byte[i]
+        if byte < 0 or len(data) < self.length[i]:
+            return
+        counter = data[byte]
+        last, self.last[i] = self.last[i], counter
+        if last is not None and counter != (last + 1) & 0xFF and self.armed and not self.flagged[i]:
+            self.flagged[i] = True
+            self.jump(tick, i, last, counter)
+
+    def counts(self) -> list[int]:
+        return list(self.count)
+
+    def close(self) -> list[int]:
+        """The window's counts; then a new window, its counts and counter alarms afresh."""
+        out = list(self.count)
+        self.count = [0] * len(out)
+        self.flagged = [False] * len(out)
+        return out
 
 
 class BusMonitor(Node):
@@ -96,46 +138,46 @@ class BusMonitor(Node):
         self.streams = [_Stream(self.db.by_name[n]) for n in self.rx]
         self._std = {c.id: c for c in self.streams if not c.extended}
         self._ext = {c.id: c for c in self.streams if c.extended}
+        watch = _Watch if KERNEL is None else KERNEL.Watch
+        self.watch = watch(
+            {c.id: i for i, c in enumerate(self.streams) if not c.extended},
+            {c.id: i for i, c in enumerate(self.streams) if c.extended},
+            tuple(-1 if c.byte is None else c.byte for c in self.streams),
+            tuple(c.length for c in self.streams),
+            self.thresholds is not None,
+            self._jump,
+        )
+        if not self.heard:  # the watch is all it does of a frame: the port calls it alone
+            self.on_frame = self.watch
         self.silent: set[str] = set()
-        self.cycles = [(s, self.db.by_name[s.name].cycle_time) for s in self.streams]
-        self.cycles = [(s, c) for s, c in self.cycles if c]
+        cycles = [
+            (i, s.name, self.db.by_name[s.name].cycle_time) for i, s in enumerate(self.streams)
+        ]
+        self.cycles = [(i, name, c) for i, name, c in cycles if c]
         self.bits = 0  # heard in this window
         self.loads: list[float] = []  # of each window
         self.arrived: dict[str, float] = {}  # the timestamp of each message's latest frame
         self.late: dict[str, float] = {}  # the most a frame came after its cycle, s
         self.joined: int | None = None  # the first tick stepped
         self.once: set[str] = set()  # the messages heard in a window closed
-        self.first: int | None = None  # the tick of the first frame heard
 
     def on_frame(self, tick: int, frame: can.Message, values) -> None:
-        stream = (self._ext if frame.is_extended_id else self._std).get(frame.arbitration_id)
         if self.heard:
-            self._hear(frame, stream)
-        if stream is None:
-            return
-        stream.count += 1
-        if self.first is None:
-            self.first = tick
-        data = frame.data
-        if stream.byte is None or len(data) < stream.length:
-            return
-        counter = data[stream.byte]
-        last, stream.last = stream.last, counter
-        if (
-            last is not None
-            and counter != (last + 1) & 0xFF
-            and self.thresholds is not None
-            and not stream.flagged
-        ):  # one counter alarm a message a window
-            stream.flagged = True
-            step = (counter - last) & 0xFF
-            what = (
-                "repeated"
-                if step == 0
-                else (f"{step - 1} missing" if step < 128 else f"{256 - step} back: old data")
+            self._hear(
+                frame, (self._ext if frame.is_extended_id else self._std).get(frame.arbitration_id)
             )
-            detail = f"{last} -> {counter} ({what})"
-            self._alarm((tick - 1) * self.dt, "counter", stream.name, detail)
+        self.watch(tick, frame, values)
+
+    def _jump(self, tick: int, i: int, last: int, counter: int) -> None:
+        """An alive counter that did not count on: the alarm, at the tick it came in."""
+        step = (counter - last) & 0xFF
+        what = (
+            "repeated"
+            if step == 0
+            else (f"{step - 1} missing" if step < 128 else f"{256 - step} back: old data")
+        )
+        detail = f"{last} -> {counter} ({what})"
+        self._alarm((tick - 1) * self.dt, "counter", self.streams[i].name, detail)
 
     def _hear(self, frame: can.Message, stream: _Stream | None) -> None:
         """The load and lateness of what is heard."""
@@ -165,14 +207,14 @@ class BusMonitor(Node):
         if k and k % self.per_window == 0:
             self._close_window(t, whole=k - self.per_window >= self.joined)
         if self.thresholds is not None and k % TIMEOUT_EVERY == 0:
-            for stream, cycle in self.cycles:
-                name = stream.name
-                if stream.count or name in self.once:  # heard before
+            counts, first = self.watch.counts(), self.watch.first
+            for i, name, cycle in self.cycles:
+                if counts[i] or name in self.once:  # heard before
                     if not rx.received(name):
                         continue
                     age, heard = rx.age(name), "silent"
-                elif self.first is not None:  # never heard since the bus was first heard
-                    age, heard = (k - self.first) * self.dt, "never heard"
+                elif first is not None:  # never heard since the bus was first heard
+                    age, heard = (k - first) * self.dt, "never heard"
                 else:
                     continue
                 if age > TIMEOUT_CYCLES * cycle + 1e-9:
@@ -186,8 +228,8 @@ class BusMonitor(Node):
     def _close_window(self, t: float, whole: bool = True) -> None:
         self.loads.append(self.bits / (self.window * self.bitrate))
         self.bits = 0
-        for stream in self.streams:
-            name, n = stream.name, stream.count
+        for stream, n in zip(self.streams, self.watch.close(), strict=True):
+            name = stream.name
             self.seen[name].append(n)
             if n:
                 self.once.add(name)
@@ -198,7 +240,6 @@ class BusMonitor(Node):
                     self._alarm(t, "rate_low", name, f"{n} frames in {self.window:g} s < {low:g}")
                 elif n > high:
                     self._alarm(t, "rate_high", name, f"{n} frames in {self.window:g} s > {high:g}")
-            stream.count, stream.flagged = 0, False
 
     def _alarm(self, t: float, test: str, message: str, detail: str) -> None:
         self.alarms.append(Alarm(round(t, 6), test, message, detail))
