@@ -18,9 +18,10 @@ import time
 import numpy as np
 
 from diagnosis import evaluation as ev
+from diagnosis.coupling import coupling, coupling_given_bias
 from diagnosis.features import Windowed, layout_of, pattern_matrix
 from diagnosis.fhmm import needed, solve_many
-from diagnosis.outcomes import EPOCH, bias_unresolved, coupling, coupling_given_bias, statistics
+from diagnosis.outcomes import EPOCH, bias_unresolved, statistics
 from diagnosis.residuals import DELTA
 from studies.dataset import load_dataset
 

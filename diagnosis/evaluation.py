@@ -26,12 +26,13 @@ from sklearn.pipeline import FeatureUnion, Pipeline, make_pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
 
+from diagnosis.coupling import Coupling
 from diagnosis.dmatrix import DMatrixClassifier
 from diagnosis.dmfd import DMFDClassifier
 from diagnosis.features import COUNTERS, RATES, Select, Wavelet, Windowed
 from diagnosis.memo import frozen
 from diagnosis.mpls import MPLS
-from diagnosis.outcomes import Coupling, Signature
+from diagnosis.outcomes import Signature
 
 #: The paper's Table 4: accuracy %, its standard deviation, test time per pattern (s).
 PAPER = {

@@ -21,6 +21,7 @@ from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from cosim.measurement import SAMPLE_PERIOD as PERIOD
+from diagnosis.byref import groups
 from diagnosis.memo import recall
 from diagnosis.residuals import SPEED, acceleration, noise_scale
 
@@ -167,7 +168,8 @@ class Windowed(PatternTransform):
                 continue
             step = 1.0 if name in (RATES, COUNTERS) else PERIOD  # s a value
             if name == RESIDUALS and self.normalise and REFERENCE in b:
-                series = series / noise_scale(b[REFERENCE], axis=2)
+                first, inverse = groups(b[REFERENCE])  # the scale once a drive cycle
+                series = series / noise_scale(b[REFERENCE][first], axis=2)[inverse]
             w = max(1, min(series.shape[2], round(self.seconds / step)))
             n = series.shape[2] // w
             means = series[:, :, : n * w].reshape(len(X), series.shape[1], n, w).mean(axis=3)

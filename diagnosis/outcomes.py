@@ -25,8 +25,10 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.multiclass import unique_labels
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from diagnosis.byref import groups
+from diagnosis.coupling import coupling, coupling_given_bias
+from diagnosis.coupling import epochs_of as _epochs
 from diagnosis.features import (
-    ACCELERATION,
     COUNTERS,
     PERIOD,
     RATES,
@@ -39,12 +41,6 @@ from diagnosis.memo import remembered
 from diagnosis.residuals import DELTA, noise_variance
 
 EPOCH = 50.0  # s
-
-
-def _epochs(samples: int, epoch: float) -> tuple[int, int]:
-    """Samples an epoch, and the whole epochs in ``samples`` (at least one)."""
-    per = max(1, min(samples, round(epoch / PERIOD)))
-    return per, max(1, samples // per)
 
 
 @remembered
@@ -61,13 +57,14 @@ def statistics(X, layout, epoch: float = EPOCH) -> tuple[np.ndarray, list[str]]:
     per, e = _epochs(k, epoch)
 
     def epochs(a):
-        return a[:, :, : e * per].reshape(n, a.shape[1], e, per)
+        return a[:, :, : e * per].reshape(len(a), a.shape[1], e, per)
 
-    rr, fr = epochs(r), epochs(ref)
-    power = np.einsum("njek,njek->nje", fr, fr, dtype=np.float64)
-    cross = np.einsum("njek,njek->nje", rr, fr, dtype=np.float64)
+    first, inverse = groups(ref)  # the reference's own terms once a drive cycle
+    once = epochs(ref[first])
+    power = np.einsum("njek,njek->nje", once, once, dtype=np.float64)[inverse]
+    cross = np.einsum("njek,njek->nje", epochs(r), epochs(ref), dtype=np.float64)
     bias = np.where(power > 1e-12, cross / np.maximum(power, 1e-12), 0.0)
-    variance = noise_variance(ref, axis=2)
+    variance = noise_variance(ref[first], axis=2)[inverse]
     rms = np.sqrt(epochs(r * r / variance).mean(axis=3, dtype=np.float64))
     out, kinds = [bias, rms], ["both"] * j + ["high"] * j
     if RATES in b:
@@ -190,6 +187,8 @@ def bias_unresolved(X, layout, epoch: float, bias: float) -> np.ndarray:
     has a noise standard error above ``bias`` (or the signal is zero throughout)."""
     b = blocks(np.asarray(X), layout)
     ref = b.get(REFERENCE, np.ones_like(b[RESIDUALS]))
+    first, inverse = groups(ref)  # a term of the reference alone: once a drive cycle
+    ref = ref[first]
     n, j, k = ref.shape
     per, e = _epochs(k, epoch)
     cut = e * per
@@ -197,7 +196,7 @@ def bias_unresolved(X, layout, epoch: float, bias: float) -> np.ndarray:
     var = noise_variance(ref, axis=2)[:, :, :cut].reshape(n, j, e, per)
     power = square.sum(axis=3)
     spread = np.sqrt(np.einsum("njek,njek->nje", var, square))
-    return (power <= 1e-12) | (spread > bias * np.maximum(power, 1e-300))
+    return ((power <= 1e-12) | (spread > bias * np.maximum(power, 1e-300)))[inverse]
 
 
 def from_detection(o: np.ndarray) -> np.ndarray:
@@ -221,96 +220,6 @@ class Signature(PatternTransform):
     def _rows(self, X):
         s, _ = statistics(X, self.layout, self.epoch)
         return np.median(s, axis=2)
-
-
-@remembered
-def coupling(X, layout, epoch: float | None = None) -> np.ndarray:
-    """How much of each residual moves with the reference vehicle's acceleration a, as a z
-    score: the noise-weighted least-squares slope of r on a divided by its standard error
-    (w = 1 / the sensor noise variance),
-
-        z = sum(w r a) / sqrt(sum(w a^2)),
-
-    about N(0, 1) for a nominal residual on any drive cycle (a little less: the noise scale's
-    floor), and large for a fault that changes the vehicle's dynamics: a heavier wheel needs
-    more torque while the car speeds up and gives more back while it slows down, a bias that
-    no one time window shows but the whole run does. Over the run, (patterns, signals); with
-    ``epoch``, from the start to the end of every epoch, (patterns, signals, epochs). Zeros
-    without an acceleration block."""
-    return _per_epoch(X, layout, epoch, _coupling)
-
-
-def _per_epoch(X, layout, epoch: float | None, z_of) -> np.ndarray:
-    """The frame the coupling statistics share: the blocks, cut into whole epochs, given to
-    ``z_of(blocks, epochs, samples an epoch)``; zeros without an acceleration or reference
-    block; (patterns, signals) over the run, or (patterns, signals, epochs)."""
-    b = blocks(np.asarray(X), layout)
-    n, j, k = b[RESIDUALS].shape
-    per, e = (k, 1) if epoch is None else _epochs(k, epoch)
-    if ACCELERATION not in b or REFERENCE not in b:
-        z = np.zeros((n, j, e))
-    else:
-        z = z_of(b, e, per)
-    return z[:, :, 0] if epoch is None else z
-
-
-def _coupling(b, e: int, per: int) -> np.ndarray:
-    r = b[RESIDUALS]
-    n, j, _ = r.shape
-    cut = e * per
-    a = b[ACCELERATION][:, :, :cut].astype(np.float64).reshape(n, 1, e, per)
-    var = noise_variance(b[REFERENCE], axis=2)[:, :, :cut]
-    wa = a / var.reshape(n, j, e, per)  # w a
-    num = np.einsum("njep,njep->nje", wa, r[:, :, :cut].reshape(n, j, e, per)).cumsum(axis=2)
-    den = np.sqrt(np.einsum("njep,nep->nje", wa, a[:, 0]).cumsum(axis=2))
-    return np.where(den > 0, num / np.maximum(den, 1e-300), 0.0)
-
-
-@remembered
-def coupling_given_bias(X, layout, epoch: float | None = None) -> np.ndarray:
-    """`coupling` with the residual's relative bias taken out: the z of the acceleration's
-    coefficient gamma when the residual is regressed on the reference and the acceleration
-    together (r = beta ref + gamma a + noise, weights 1 / the noise variance),
-
-        z = (A Q - B P) / sqrt(A (A C - B^2)),
-
-    A = sum(w ref^2), B = sum(w ref a), C = sum(w a^2), P = sum(w ref r), Q = sum(w a r). A
-    sensor bias (r = Delta ref) then couples to nothing, even on a signal that moves with the
-    acceleration (a current, a torque); what the reference does not explain does. Shapes as
-    `coupling`'s."""
-    return _per_epoch(X, layout, epoch, _coupling_given_bias)
-
-
-def _coupling_given_bias(b, e: int, per: int) -> np.ndarray:
-    cut = e * per
-
-    def cut_up(x):
-        return x[:, :, :cut].reshape(len(x), x.shape[1], e, per)
-
-    a, ref, rr = cut_up(b[ACCELERATION]), cut_up(b[REFERENCE]), cut_up(b[RESIDUALS])
-    w = cut_up(noise_variance(b[REFERENCE], axis=2)).astype(np.float64)
-    np.divide(1.0, w, out=w)
-    wref = w * ref  # the two weighted regressors, each made once
-    wa = w * a
-
-    def total(u, v, spec="njep,njep->nje"):
-        return np.einsum(spec, u, v, dtype=np.float64).cumsum(axis=2)
-
-    A, B, C = total(wref, ref), total(wref, a, "njep,nxep->nje"), total(wa, a, "njep,nxep->nje")
-    det = np.maximum(A * C - B * B, 1e-6 * A * C + 1e-300)
-    return (A * total(wa, rr) - B * total(wref, rr)) / np.sqrt(np.maximum(A * det, 1e-300))
-
-
-class Coupling(PatternTransform):
-    """`coupling` of every signal's residual to the acceleration, compressed by asinh: linear
-    for the z of nominal noise, logarithmic for the hundreds a strong fault gives, so that a
-    scaler over all classes keeps the few units that tell a weak fault from nominal."""
-
-    def __init__(self, layout=None):
-        self.layout = layout
-
-    def _rows(self, X):
-        return np.arcsinh(coupling(X, self.layout))
 
 
 class TestClassifier(ClassifierMixin, BaseEstimator):

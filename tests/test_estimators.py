@@ -2,11 +2,12 @@
 
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
+from diagnosis.coupling import Coupling
 from diagnosis.dmatrix import DMatrixClassifier
 from diagnosis.dmfd import DMFDClassifier
 from diagnosis.features import Select, Wavelet, Windowed
 from diagnosis.mpls import MPLS
-from diagnosis.outcomes import Coupling, Signature
+from diagnosis.outcomes import Signature
 
 ESTIMATORS = [
     Coupling(),

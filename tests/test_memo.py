@@ -5,7 +5,7 @@ import gc
 
 import numpy as np
 
-from diagnosis import memo
+from diagnosis import byref, memo
 from diagnosis.features import Windowed
 from diagnosis.outcomes import statistics
 
@@ -52,3 +52,23 @@ def test_what_was_kept_goes_with_its_rows():
     del x
     gc.collect()
     assert key not in memo._KEPT
+
+
+def test_patterns_are_grouped_by_their_blocks_bit_for_bit():
+    rng = np.random.default_rng(1)
+    cycles = rng.normal(size=(3, 2, 500)).astype(np.float32)
+    ref = cycles[[0, 1, 0, 2, 1, 0]].copy()
+    ref[5, 1, 7] = -0.0 if ref[5, 1, 7] == 0 else ref[5, 1, 7] + 1e-3  # one value off
+    same_keys = ref[[0]].copy()
+    same_keys[0, 0, 1] += 1.0  # off where the sampled keys do not look
+    blocks = np.concatenate([ref, same_keys])
+    first, inverse = byref.groups(blocks)
+    g = list(inverse)  # 0 and 2 and 1 and 4 together; 3, and the two that differ, alone
+    assert g[0] == g[2] and g[1] == g[4] and len({g[0], g[1], g[3], g[5], g[6]}) == 5
+    assert len(first) == 5
+    assert all(np.array_equal(blocks[i], blocks[first[g]]) for i, g in enumerate(inverse))
+    zeros = np.zeros((2, 1, 8), np.float32)
+    zeros[1, 0, 3] = -0.0  # equal values, other bits: not the same pattern
+    assert len(byref.groups(zeros)[0]) == 2
+    spans = dict(byref.members(np.array([0, 0, 1, 0])))
+    assert spans[1] == slice(2, 3) and list(spans[0]) == [0, 1, 3]

@@ -8,8 +8,8 @@ from support import vehicle_db
 
 from cosim.measurement import noise_copy
 from diagnosis import outcomes
+from diagnosis.coupling import Coupling, coupling, coupling_given_bias
 from diagnosis.features import ACCELERATION, REFERENCE, RESIDUALS, acceleration, rows
-from diagnosis.outcomes import Coupling, coupling
 from scenarios.nominal import reference
 from scenarios.run import run
 from scenarios.scenario import load_scenario
@@ -109,12 +109,12 @@ def test_given_its_bias_a_sensor_bias_couples_to_nothing_and_a_moving_residual_s
     noise = noise_copy(ref, rng) - ref
     biased = row(noise + 0.1 * ref)  # a 10 % sensor bias on both
     assert abs(coupling(biased, layout)[0, 0]) > 10  # plain: the bias moves with a
-    assert np.abs(outcomes.coupling_given_bias(biased, layout)).max() < 4  # given it: nothing
+    assert np.abs(coupling_given_bias(biased, layout)).max() < 4  # given it: nothing
     moving = row(noise + 0.5 * a[:, None] * np.array([1.0, 1.0]))  # what ref does not explain
-    assert np.abs(outcomes.coupling_given_bias(moving, layout)).min() > 6
-    by_epoch = outcomes.coupling_given_bias(moving, layout, epoch=100.0)
+    assert np.abs(coupling_given_bias(moving, layout)).min() > 6
+    by_epoch = coupling_given_bias(moving, layout, epoch=100.0)
     assert by_epoch.shape == (1, 2, 3) and by_epoch[0, 1, -1] == pytest.approx(
-        outcomes.coupling_given_bias(moving, layout)[0, 1], rel=1e-6
+        coupling_given_bias(moving, layout)[0, 1], rel=1e-6
     )
 
 
