@@ -50,6 +50,9 @@ class Recorder(Node):
         self.samples = np.zeros((n, len(self.monitored)))
         self.times = np.arange(n) * SAMPLE_PERIOD
         self._names = [name for _, name, _ in self.monitored]
+        # the messages that carry them: the only ones decoded when a sample is taken
+        carriers = {self.db.signal_message[n] for n in self._names}
+        self._carriers = [n for n in self.rx if n in carriers]
         self._latest: dict[str, float] = {}
         if self.stamped:  # the first frame is not at 0: a first event holds the origin
             for trace in self.traces:
@@ -89,8 +92,11 @@ class Recorder(Node):
                 trace.comment(text, when)
         k = rx.tick
         if k % self.every == 0:
-            latest, codecs = self._latest, self.db.by_name
-            for name, frame in rx.frames.items():
+            latest, codecs, frames = self._latest, self.db.by_name, rx.frames
+            for name in self._carriers:
+                frame = frames.get(name)
+                if frame is None:
+                    continue
                 with contextlib.suppress(ValueError):  # a short frame: keep the last good values
                     codecs[name].decode_into(frame.data, latest)
             self.samples[k // self.every] = [latest.get(n, 0.0) for n in self._names]

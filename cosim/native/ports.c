@@ -143,10 +143,9 @@ static int take(PortObject *p, PyObject *tick, PyObject *frame) {
         else if (PyErr_Occurred())
             r = -1;
     }
-    if (r == 1 && p->on_frame != Py_None && Watch_Check(p->on_frame)) { /* no Python call */
-        if (PyObject_SetAttr(p->inputs, tick_name, tick) < 0 ||
-            watch_take(p->on_frame, tick, &v) < 0)
-            r = -1;
+    if (r == 1 && p->on_frame != Py_None && Watch_Check(p->on_frame)) {
+        /* no Python call, and no tick to set: a watch reads no input */
+        if (watch_take(p->on_frame, tick, &v) < 0) r = -1;
         frame_release(&v);
         return r;
     }
