@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from joblib import Parallel, delayed
 from scipy import stats
+from sklearn import config_context
 from sklearn.base import clone
 from sklearn.metrics import confusion_matrix
 from sklearn.model_selection import GridSearchCV, StratifiedKFold
@@ -25,6 +26,7 @@ from sklearn.neighbors import KNeighborsClassifier
 from sklearn.pipeline import FeatureUnion, Pipeline, make_pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
+from sklearn.utils import assert_all_finite
 
 from diagnosis.coupling import Coupling
 from diagnosis.dmatrix import DMatrixClassifier
@@ -50,6 +52,9 @@ PAPER = {
 #: read as a Gaussian width it would be 1 / (2 sigma^2) = 5e5, which on MPLS scores (squared
 #: distances of 1e2..1e5) makes every kernel value 0 and the SVM a constant.
 GAMMA = 0.001
+#: The folds of 5x2cv whose test times are taken: the first replication's two, in which
+#: every pattern is tested once (`cross_validate`).
+TIMED = 2
 #: An epoch longer than any run: a statistic over the whole run.
 RUN = 1e9
 
@@ -120,8 +125,10 @@ class Result:
     """One method's ten folds."""
 
     accuracy: list[float] = field(default_factory=list)
-    test_time: list[float] = field(default_factory=list)  # s a pattern, from the pattern rows
-    classify_time: list[float] = field(default_factory=list)  # s a pattern, the last step only
+    # of the timed folds (`cross_validate`), s a pattern: from the pattern rows, and the
+    # last step alone
+    test_time: list[float] = field(default_factory=list)
+    classify_time: list[float] = field(default_factory=list)
     confusion: np.ndarray | None = None
 
     def summary(self) -> dict:
@@ -163,17 +170,24 @@ def cross_validate(
     classes: np.ndarray,
     progress: Callable[[str, int], None] | None = None,
     workers: int = 1,
+    timed: int = TIMED,
 ) -> dict[str, Result]:
     """Every candidate fitted and tested on every fold (a fresh clone each time), the folds on
-    ``workers`` processes (the patterns shared with them, not copied for each fold)."""
+    ``workers`` processes (the patterns shared with them, not copied for each fold). The test
+    times are those of the first ``timed`` folds, where each method computes everything of
+    the test half itself; in the others the methods share what they compute of it too."""
     results = {name: Result(confusion=np.zeros((len(classes),) * 2, int)) for name in candidates}
-    calls = [delayed(_fold)(P, y, candidates, train, test) for train, test in folds]
+    calls = [
+        delayed(_fold)(P, y, candidates, train, test, f < timed)
+        for f, (train, test) in enumerate(folds)
+    ]
     for f, ((_, test), fold) in enumerate(zip(folds, side_by_side(calls, workers), strict=True)):
         for name, (predicted, elapsed, alone) in fold.items():
             res = results[name]
             res.accuracy.append(float(np.mean(predicted == y[test])))
-            res.test_time.append(elapsed)
-            res.classify_time.append(alone)
+            if f < timed:
+                res.test_time.append(elapsed)
+                res.classify_time.append(alone)
             res.confusion += confusion_matrix(y[test], predicted, labels=classes)
             if progress is not None:
                 progress(name, f)
@@ -187,16 +201,22 @@ def side_by_side(calls: list, workers: int):
     return Parallel(n_jobs=max(1, min(workers, len(calls))), return_as="generator")(calls)
 
 
-def _fold(P, y, candidates, train, test) -> dict[str, tuple[np.ndarray, float, float]]:
-    """One fold: each candidate's predictions on the test half and `timed_predict`'s times."""
-    # one copy of each half for every method. The training half is read-only, so that what
-    # several methods compute of it is computed once (`diagnosis.memo`); the test half is not,
-    # so that each method's test time is its own, everything from the rows on.
-    P_train, P_test = frozen(P[train]), P[test]
-    return {
-        name: timed_predict(clone(proto).fit(P_train, y[train]), P_test)
-        for name, proto in candidates.items()
-    }
+def _fold(P, y, candidates, train, test, timed: bool = True) -> dict[str, tuple]:
+    """One fold: each candidate's predictions on the test half and `timed_predict`'s times.
+    The training half is read-only, so that what several methods compute of it is computed
+    once (`diagnosis.memo`); the test half too unless the fold is ``timed``, where each
+    method's test time is then its own, everything from the rows on."""
+    P_train, P_test = frozen(P[train]), P[test]  # one copy of each half, for every method
+    if not timed:
+        P_test = frozen(P_test)
+    # each half checked for NaN and infinities once here, not by every step of every method
+    assert_all_finite(P_train)
+    assert_all_finite(P_test)
+    with config_context(assume_finite=True):
+        return {
+            name: timed_predict(clone(proto).fit(P_train, y[train]), P_test)
+            for name, proto in candidates.items()
+        }
 
 
 def paired_tests(a: Result, b: Result) -> dict:

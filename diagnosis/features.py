@@ -86,12 +86,15 @@ def blocks(x: np.ndarray, layout) -> dict[str, np.ndarray]:
 
 def cycles(x: np.ndarray, layout) -> np.ndarray:
     """Numbers the drive cycles of pattern rows: patterns with the same reference block are
-    on the same cycle (all on one without a reference)."""
+    on the same cycle (all on one without a reference), in the order of a hash of the
+    block (the same numbers on every machine)."""
     b = blocks(np.asarray(x), layout)
     if REFERENCE not in b:
         return np.zeros(len(x), int)
-    keys = [hashlib.blake2b(np.ascontiguousarray(r).tobytes()).digest() for r in b[REFERENCE]]
-    return np.unique(keys, return_inverse=True)[1].reshape(-1)
+    ref = b[REFERENCE]
+    first, inverse = groups(ref)  # one hash a cycle, not a pattern
+    keys = [hashlib.blake2b(np.ascontiguousarray(ref[i]).tobytes()).digest() for i in first]
+    return np.unique(keys, return_inverse=True)[1].reshape(-1)[inverse]
 
 
 class PatternTransform(TransformerMixin, BaseEstimator):

@@ -22,7 +22,8 @@ NOTE = (
     "Ours: 5x2 cross-validation, stratified by class, the same ten folds for every method; "
     "every threshold, scaler, PLS weight, D-matrix and DMFD probability fitted on the training "
     "half only. As in the paper, the noise copies of one run are split between the halves. "
-    "Test time a pattern: from the pattern's residual rows to its class (the paper's figure "
+    "Test time a pattern: from the pattern's residual rows to its class, each method alone, "
+    "in the first replication's two folds (every pattern tested once; the paper's figure "
     "for methods 1-2 is likely the classifier alone: see 'classifier only'). SVM gamma = "
     f"{ev.GAMMA} (the paper's sigma read as libsvm's gamma)."
 )
