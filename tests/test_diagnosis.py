@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from support import rbs_cmd
 
-from diagnosis.evaluation import Result, cross_validate, paired_tests, splits
+from diagnosis.evaluation import TIMED, Result, cross_validate, paired_tests, splits
 from diagnosis.features import layout_of, pattern_matrix
 from studies.dataset import load_dataset
 from studies.matrix import plan, run_matrix
@@ -50,17 +50,21 @@ def test_5x2cv_table4_and_its_files(both, tmp_path):
     assert "[leaky]" in text and (tmp_path / "a_curve.png").read_bytes()[:4] == b"\x89PNG"
 
 
-def test_the_folds_side_by_side_give_what_one_after_the_other_gives(both):
+def test_the_folds_side_by_side_and_shared_give_what_one_after_the_other_gives(both):
+    """Two workers, the methods sharing what they compute of each half (`diagnosis.memo`)
+    but in the timed folds: the same as one worker with every fold timed, nothing shared of
+    a test half."""
     P, y = pattern_matrix(both), both.label.astype(int)
     names = ["D-matrix (Hamming)", "DMFD", "Signature + SVM"]
     candidates, folds, classes = pick(names, layout_of(both)), splits(y), np.unique(y)
     seen = []
-    one = cross_validate(P, y, candidates, folds, classes, workers=1)
+    one = cross_validate(P, y, candidates, folds, classes, workers=1, timed=10)
     two = cross_validate(P, y, candidates, folds, classes, lambda *a: seen.append(a), workers=2)
     for name in names:
         assert one[name].accuracy == two[name].accuracy, name
         assert np.array_equal(one[name].confusion, two[name].confusion), name
-        assert len(two[name].test_time) == 10 and min(two[name].test_time) > 0
+        assert len(one[name].test_time) == 10 and min(one[name].test_time) > 0
+        assert len(two[name].test_time) == TIMED and min(two[name].test_time) > 0
     assert sorted(seen) == sorted((n, f) for n in names for f in range(10))
 
 
