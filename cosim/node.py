@@ -17,6 +17,7 @@ import can
 import numpy as np
 
 from cosim.codec import Database
+from cosim.errors import ConfigError
 from cosim.runfolder import RunFolder
 
 if TYPE_CHECKING:
@@ -136,14 +137,22 @@ class Hook:
         return None
 
 
-def tx_taken(hooks: Iterable[Hook]) -> frozenset[str] | None:
+def tx_taken(hooks: Iterable[Hook], node: Node) -> frozenset[str] | None:
     """The messages whose frames go through the ``hooks``' on_tx (none without hooks);
-    None where a hook takes every frame."""
+    None where a hook takes every frame. A hook naming a message ``node`` does not send
+    would never be given a frame: a ConfigError names it."""
     taken: frozenset[str] = frozenset()
     for hook in hooks:
         names = hook.tx_messages()
         if names is None:
             return None
+        alien = sorted(set(names) - set(node.tx))
+        if alien:
+            what = getattr(hook, "name", type(hook).__name__)
+            raise ConfigError(
+                f"{what} on node '{node.name}' acts on {', '.join(alien)}, which the node "
+                f"does not send (it sends {', '.join(node.tx) or 'nothing'})"
+            )
         taken |= names
     return taken
 

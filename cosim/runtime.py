@@ -101,7 +101,7 @@ class NodeRuntime:
         self.node.start(ctx)
         for hook in self.hooks:
             hook.on_start(self)
-        self._taken = tx_taken(self._tx_hooks)  # the messages through the hooks (None: all)
+        self._taken = tx_taken(self._tx_hooks, self.node)  # through the hooks (None: all)
         if KERNEL is not None and NATIVE:
             # a node watching frames undecoded (the monitor): on_frame from the port
             watches = self._wants_frames and not self._rx_hooks and not self.node.decode_frames

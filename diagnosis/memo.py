@@ -6,10 +6,11 @@ and the signatures; the windowed residuals of the three MPLS methods; the wavele
 two. A function of pattern rows alone (no fitted state) is `remembered`: called again with the
 same rows and arguments, it returns what it returned the first time.
 
-Only rows that cannot change are remembered: a read-only array that owns its data (`frozen`
-makes one). Its results are kept, read-only too, until the array is freed, and are then
-dropped with it; any other array is computed afresh every time, as before. So a result is
-never stale, and the bytes are the same with or without the memo.
+Only rows that cannot change are remembered: the read-only rows `frozen` makes, a view
+that cannot be made writable again of read-only data of its own. Their results are kept,
+sealed the same way, until the rows are freed, and are then dropped with them; any other
+array is computed afresh every time, as before. So a result is never stale, and the bytes
+are the same with or without the memo.
 """
 
 from __future__ import annotations
@@ -26,18 +27,36 @@ _KEPT: dict[int, dict[Hashable, Any]] = {}
 
 
 def frozen(X: np.ndarray) -> np.ndarray:
-    """``X`` made read-only, so that what is computed of it may be `remembered`; a copy where
-    ``X`` does not own its data (a view could change through its base)."""
+    """``X`` as rows that cannot change, so that what is computed of them may be `remembered`:
+    its data (a copy where ``X`` does not own them: a view could change through its base)
+    made read-only, seen through a view that numpy refuses to make writable again."""
     X = np.asarray(X)
-    if X.base is not None:
-        X = X.copy()
-    X.flags.writeable = False
-    return X
+    return _sealed(X.copy() if X.base is not None else X)
+
+
+def _sealed(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a.view()
+
+
+def _is_sealed(X) -> bool:
+    base = getattr(X, "base", None)
+    return (
+        isinstance(X, np.ndarray)
+        and isinstance(base, np.ndarray)
+        and base.base is None
+        and not base.flags.writeable
+        and not X.flags.writeable
+        and X.shape == base.shape
+        and X.strides == base.strides
+        and X.__array_interface__["data"] == base.__array_interface__["data"]
+    )
 
 
 def _kept(X) -> dict | None:
     """The results kept for the rows ``X``, or None where ``X`` may change (not remembered)."""
-    if not isinstance(X, np.ndarray) or X.flags.writeable or X.base is not None:
+    if not _is_sealed(X):
+        _KEPT.pop(id(X), None)  # its data made writable again: what was kept may not hold
         return None
     found = _KEPT.get(id(X))
     if found is None:
@@ -48,10 +67,9 @@ def _kept(X) -> dict | None:
 
 def _read_only(result):
     if isinstance(result, np.ndarray):
-        result.flags.writeable = False
-    elif isinstance(result, tuple):
-        for part in result:
-            _read_only(part)
+        return _sealed(result)
+    if isinstance(result, tuple):
+        return tuple(_read_only(part) for part in result)
     return result
 
 

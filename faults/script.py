@@ -276,6 +276,10 @@ class _Adapter(Hook):
     def tx_messages(self) -> frozenset[str] | None:
         return self.script.acts_on()
 
+    @property
+    def name(self) -> str:
+        return f"fault {self.script.name}"
+
 
 def describe(exc: BaseException) -> str:
     """An exception as one line: its type and message."""

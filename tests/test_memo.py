@@ -4,6 +4,7 @@ would have computed afresh."""
 import gc
 
 import numpy as np
+import pytest
 
 from diagnosis import byref, memo
 from diagnosis.features import Windowed
@@ -31,8 +32,9 @@ def test_rows_that_may_change_are_never_remembered():
     assert statistics(x, None, 50.0)[0] is not statistics(x, None, 50.0)[0]
     view = memo.frozen(rows())[1:]  # read-only, but a view: computed afresh
     assert statistics(view, None, 50.0)[0] is not statistics(view, None, 50.0)[0]
-    copy = memo.frozen(rows()[1:])  # frozen makes a view a copy that owns its data
-    assert copy.base is None and statistics(copy, None, 50.0)[0] is statistics(copy, None, 50.0)[0]
+    copy = memo.frozen(rows()[1:])  # frozen makes a view a copy of its own
+    assert np.shares_memory(copy, copy.base) and not np.shares_memory(copy, view)
+    assert statistics(copy, None, 50.0)[0] is statistics(copy, None, 50.0)[0]
 
 
 def test_a_transform_is_shared_by_instances_of_the_same_parameters_only():
@@ -42,6 +44,18 @@ def test_a_transform_is_shared_by_instances_of_the_same_parameters_only():
     other = Windowed(seconds=5.0).fit(x).transform(x)
     assert other is not a and other.shape != a.shape
     assert Windowed(seconds=10.0).fit(rows()).transform(rows()).tobytes() == a.tobytes()
+
+
+def test_rows_frozen_cannot_be_made_writable_again_and_their_data_are_watched():
+    x = memo.frozen(rows())
+    kept = statistics(x, None, 50.0)[0]
+    for sealed in (x, kept):
+        with pytest.raises(ValueError):
+            sealed.flags.writeable = True
+    x.base.flags.writeable = True  # the data themselves, on purpose: nothing kept holds
+    x.base[0, :100] += 1.0
+    again = statistics(x, None, 50.0)[0]
+    assert again is not kept and again.tobytes() == statistics(x.copy(), None, 50.0)[0].tobytes()
 
 
 def test_what_was_kept_goes_with_its_rows():

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from support import vehicle_db
 
 from cosim.bus import BusSpec
+from cosim.errors import ConfigError
 from cosim.frames import canonical, rx_filters
 from cosim.lockstep import drain, run_in_process
 from cosim.node import Hook, Inputs, Node, NodeContext
@@ -165,6 +166,23 @@ def test_a_hook_naming_its_messages_is_given_their_frames_alone():
     python = DropBattery()
     talker, listener = run([Talker(), Listener()], 21, "rbs_local", {"talker": [python]})
     assert python.given == hook.given and listener.rx_count == 20 + 10
+
+
+def test_a_hook_naming_a_message_its_node_does_not_send_is_refused():
+    """It would never be given a frame: a fault that never fires, in a run that completes."""
+
+    class Typo(DropBattery):
+        def tx_messages(self):
+            return frozenset({"BattParam_ECUU"})
+
+    spec = BusSpec("rbs_local", channel="test-typo")
+    bus = spec.open(rx_filters(DB, Talker.rx))
+    try:
+        rt = NodeRuntime(Talker(), DB, bus, 0.01, hooks=[Typo()])
+        with pytest.raises(ConfigError, match="Typo on node 'talker' acts on BattParam_ECUU"):
+            rt.start(NodeContext(dt=0.01, seed=0))
+    finally:
+        bus.shutdown()
 
 
 class TestRbsLocal(BackToBack):
