@@ -185,6 +185,7 @@ RUNS = {
     "ideal-F2": ["profile1", "--bitrate", "none", "--fault", "F2:onset=2", "--trace", "blf,log"],
     "timed-F12": ["profile2", "--fault", "F12:onset=2,rate=4000", "--trace", "asc"],
     "timed-F11": ["profile2", "--fault", "F11:onset=2"],
+    "udp-F2": ["profile1", "--bus", "udp_multicast", "--fault", "F2:onset=2", "--trace", "blf"],
 }
 
 

@@ -11,6 +11,8 @@
  *   map.c     a small hash table for the two above
  *   watch.c   the bus monitor's frame counts and alive-counter checks
  *             (diagnosis/online/monitor.py)
+ *   ticks.c   a multi-process lockstep's TICK datagrams read, waited for and packed
+ *             (cosim/transports/lockstep/wire.py, peer.py)
  */
 #ifndef RBS_KERNEL_H
 #define RBS_KERNEL_H
@@ -68,6 +70,11 @@ int watch_take(PyObject *watch, PyObject *tick, FrameView *v);
 
 /* wire.c */
 extern PyTypeObject WireType;
+
+/* ticks.c */
+PyObject *ticks_gather(PyObject *module, PyObject *const *args, Py_ssize_t nargs);
+PyObject *ticks_frames(PyObject *module, PyObject *const *args, Py_ssize_t nargs);
+PyObject *ticks_records(PyObject *module, PyObject *frames);
 
 /* bits.c */
 PyObject *bits_keyed(PyObject *module, PyObject *const *args, Py_ssize_t nargs);

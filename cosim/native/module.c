@@ -22,6 +22,11 @@ static PyMethodDef methods[] = {
      "keyed_bits(key, data, dlc): a frame's bits on the wire"},
     {"tables", tables, METH_VARARGS, "tables(crc8, crc16, stuff8, stuff16, stuff15, headers, "
      "header): framebits' tables, for keyed_bits"},
+    {"gather", (PyCFunction)(void (*)(void))ticks_gather, METH_FASTCALL,
+     "gather(fd, timeout, run, tick, want, box): the TICKs of a tick off a lockstep socket"},
+    {"tick_frames", (PyCFunction)(void (*)(void))ticks_frames, METH_FASTCALL,
+     "tick_frames(payload, count, skip, wanted, t): a TICK's frames, in canonical order"},
+    {"tick_records", ticks_records, METH_O, "tick_records(frames): a TICK's frame records"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -34,6 +34,7 @@ class Inline:
 
     def __init__(self, wanted: Collection[int] | None = None):
         self.wanted = None if wanted is None else frozenset(wanted)
+        self._bits = None if self.wanted is None else wire.id_bits(self.wanted)
 
     def send(self, frames: Sequence[can.Message]) -> bytes:
         return wire.frames_payload(frames)
@@ -48,6 +49,11 @@ class Inline:
         for _, count, payload in sections:
             frames += wire.read_frames(payload, count, t, self.wanted)
         return frames, []
+
+    def frames_of(self, payload: bytes, count: int, skip: int, t: float) -> list[can.Message]:
+        """The frames of a TICK's ``count`` sections but sender ``skip``'s, stamped ``t``,
+        in canonical order (the kernel's helper reads them where it is built)."""
+        return wire.tick_frames(payload, count, skip, t, self.wanted, self._bits)
 
     def discard(self) -> None:
         pass

@@ -146,12 +146,12 @@ class Scheduler:
             rt.inputs.tick = 0
         for k in range(n_ticks):
             self._tick = k
-            sections, frames, foreign = self.peer.collect(k)
+            nodes, frames, foreign = self.peer.collect(k)
             own = []
             for rt in local:
                 own += _sent_by(rt, k)
             pacer.wait(k + 1)  # tick k + 1 of every node begins with this TICK
-            self.peer.send_tick(k, sections, own)
+            self.peer.send_tick(k, nodes, own)
             self._sent = time.monotonic()
             if self.mirror is not None:
                 self.mirror.send(frames)

@@ -39,11 +39,12 @@ import json
 import struct
 import zlib
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import can
 
-from cosim.frames import make_frame
+from cosim.compiled import KERNEL
+from cosim.frames import canonical, make_frame
 
 MAGIC = b"RBS1"
 HEADER = struct.Struct("<4sBBHQIdHH")
@@ -62,8 +63,7 @@ class BadDatagram(ValueError):
     """Not a datagram of this format (counted and dropped by its receiver)."""
 
 
-@dataclass(frozen=True, slots=True)
-class Datagram:
+class Datagram(NamedTuple):
     kind: int
     sender: int
     flags: int
@@ -115,6 +115,10 @@ def _flags(frame: can.Message) -> int:
 def frames_payload(frames: Sequence[can.Message], carried: bool = True) -> bytes:
     """The frames of a TICK: with their data (``carried``), or a CRC-32 of each in its
     place."""
+    if carried and KERNEL is not None:
+        records = KERNEL.tick_records(frames)
+        if records is not None:
+            return records
     parts = []
     for f in frames:
         data = bytes(f.data)
@@ -149,6 +153,34 @@ def read_frames(payload: bytes, count: int, t: float, wanted=None) -> list[can.M
             frame.dlc = dlc
         out.append(frame)
     return out
+
+
+def id_bits(ids: Iterable[int]) -> bytes:
+    """The standard IDs ``ids`` as 256 bytes, bit i % 8 of byte i // 8 set for ID i."""
+    bits = bytearray(256)
+    for i in ids:
+        if 0 <= i < 2048:
+            bits[i >> 3] |= 1 << (i & 7)
+    return bytes(bits)
+
+
+def tick_frames(
+    payload: bytes, count: int, skip: int, t: float, wanted=None, bits: bytes | None = None
+) -> list[can.Message]:
+    """The frames of a TICK's ``count`` sections but sender ``skip``'s (only those whose
+    standard ID is in ``wanted``, and every extended one, if given; ``bits``: the same as
+    `id_bits` gives), stamped ``t``, in canonical order."""
+    if KERNEL is not None:
+        if wanted is not None and bits is None:
+            bits = id_bits(wanted)
+        frames = KERNEL.tick_frames(payload, count, skip, bits, t)
+        if frames is not None:
+            return frames
+    out: list[can.Message] = []
+    for sender, n, part in read_sections(payload, count):
+        if sender != skip:
+            out += read_frames(part, n, t, wanted)
+    return canonical(out)
 
 
 _SECTION = struct.Struct("<BHI")
