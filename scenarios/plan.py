@@ -181,10 +181,11 @@ class RunPlan:
         }
 
 
-def build(scenario: Scenario, fmu: Path | None = None) -> RunPlan:
-    """The plan of a scenario: every input checked, the FMU built or found in the cache."""
+def build(scenario: Scenario, fmu: Path | None = None, db: Database | None = None) -> RunPlan:
+    """The plan of a scenario: every input checked, the FMU built or found in the cache.
+    ``db``: the scenario's DBC already loaded (`load_file`), where the caller has it."""
     check(scenario)
-    db = load_file(scenario.dbc)
+    db = db if db is not None else load_file(scenario.dbc)
     _check_tick(db, scenario)
     fmu = fmu or fmu_path()
     ranges = parameter_ranges(fmu)

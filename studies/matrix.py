@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.bus import BusSpec
-from cosim.codec import load_file
+from cosim.codec import Database, load_file
 from cosim.errors import ConfigError
 from cosim.measurement import noise_copy
 from diagnosis.online.monitor import BusMonitor, counter_alarms
@@ -98,9 +98,10 @@ def plan(
     for profile in profiles:
         scenario = load_scenario(profile)  # a bad profile fails here, naming it
         length = duration or scenario.duration
+        db = load_file(scenario.dbc)  # each case's plan is built on the profile's DBC
         for fault in [NOMINAL, *specs]:
             case = Case(profile, fault, duration, case_seed(profile, fault, seed))
-            why = _why_not(case, length)
+            why = _why_not(case, length, db)
             if why:
                 refused.append((case.name, why))
             cases.append(case)
@@ -124,7 +125,7 @@ def _fixed(cls) -> bool:
     return p.low == p.high
 
 
-def _why_not(case: Case, length: float) -> str:
+def _why_not(case: Case, length: float, db: Database) -> str:
     """Why a case cannot run ("" if it can): a fault that starts after its run ends, or a
     plan that does not build (a parameter out of the plant's range)."""
     for spec in case.faults:
@@ -135,7 +136,7 @@ def _why_not(case: Case, length: float) -> str:
                 "ended: it would never fire (give an --onset inside it)"
             )
     try:
-        build(case.scenario())
+        build(case.scenario(), db=db)
     except ConfigError as exc:
         return str(exc)
     return ""
@@ -190,12 +191,13 @@ def run_case(
     scenario = case.scenario()
     ref = reference(scenario)
     db = load_file(scenario.dbc)
+    built = build(scenario, db=db)
     samples, messages, windows = dataset.layout(out)
     # the ideal bus (the data set needs no bus timing, and runs faster on it); the monitor
     # keeps to its tests
     monitor = BusMonitor(db, rate_thresholds(scenario, None), bitrate=None, heard=False)
     result = run(
-        scenario,
+        built,
         records.run_folder(out, case.name),
         BusSpec(bus, bitrate=None),
         trace=trace,
