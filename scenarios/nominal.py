@@ -250,9 +250,25 @@ def reference(scenario: Scenario, making: Making | None = None) -> np.ndarray:
     # nominal frames fit their ticks on the timed bus: the ideal bus gives the same signals
     with _making(making, scenario, [_reference_job(scenario)]) as m:
         result = m.run(_nominal(scenario, noise=False), bus=BusSpec(bitrate=None))
+    return reference_of(scenario, result.signals)
+
+
+def stands_for_reference(run: Scenario, scenario: Scenario) -> bool:
+    """Whether a run of ``run`` gives the reference of ``scenario``, bit for bit: it is that
+    scenario with no fault, no external node and no sensor noise, whatever its seed (such a
+    run draws no random number)."""
+    return run == _nominal(scenario, noise=False, seed=run.seed)
+
+
+def reference_of(scenario: Scenario, signals: np.ndarray) -> np.ndarray:
+    """The reference of ``scenario``: the cached one, else ``signals``, kept in the cache
+    (the signals of a run that `stands_for_reference`, made by its caller)."""
+    found = _cached_reference(scenario)
+    if found is not None:
+        return found
     with atomic_write(reference_path(scenario), "wb") as f:
-        np.save(f, result.signals)
-    return result.signals
+        np.save(f, signals)
+    return signals
 
 
 def residual_thresholds(

@@ -27,20 +27,18 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.bus import BusSpec
 from cosim.codec import Database, load_file
 from cosim.errors import ConfigError
-from cosim.measurement import noise_copy
-from diagnosis.online.monitor import BusMonitor, counter_alarms
+from diagnosis.online.monitor import BusMonitor
 from faults.catalog import CATALOG, make, split
 from faults.script import parse_values
 from scenarios.making import Making
-from scenarios.nominal import lacking, rate_thresholds, reference
+from scenarios.nominal import lacking, reference, stands_for_reference
 from scenarios.plan import build
-from scenarios.run import run
 from scenarios.scenario import check_duration, load_scenario
 from studies import cases as records
 from studies import dataset
+from studies.caserun import nominal_first, run_case, write_rows
 from studies.cases import NOMINAL, Case, case_seed
 from studies.defaults import NOISE_COPIES, PROFILES
 from studies.executor import Executor
@@ -182,42 +180,6 @@ def random_pairs(n: int, seed: int = 0, second_onset: float = 400.0) -> list[str
 # -- one case: what a worker does ------------------------------------------------------------
 
 
-def run_case(
-    out: Path, index: int, case: Case, noise_copies: int, trace: bool, bus: str = "rbs_local"
-) -> dict:
-    """Runs one case into its run folder, writes its rows of the data set and marks it done:
-    in this process on the ideal bus, or with ``bus`` "silkit" as a run on Vector SIL Kit
-    (the same bits). Returns its record; raises on failure (the caller names the case)."""
-    scenario = case.scenario()
-    ref = reference(scenario)
-    db = load_file(scenario.dbc)
-    built = build(scenario, db=db)
-    samples, messages, windows = dataset.layout(out)
-    # the ideal bus (the data set needs no bus timing, and runs faster on it); the monitor
-    # keeps to its tests
-    monitor = BusMonitor(db, rate_thresholds(scenario, None), bitrate=None, heard=False)
-    result = run(
-        built,
-        records.run_folder(out, case.name),
-        BusSpec(bus, bitrate=None),
-        trace=trace,
-        observers=[monitor],
-    )
-    signals = result.signals
-    n = noise_copies  # case i has rows n i .. n i + n - 1, copy c drawn from seed (seed, c)
-    copies = [noise_copy(signals, np.random.default_rng([case.seed, c])) for c in range(n)]
-    x = np.stack([(c[:samples] - ref[:samples]).T for c in copies]).astype(np.float32)
-    counts = np.array([monitor.seen[m] for m in messages], dtype=np.int16)
-    jumps = counter_alarms(monitor.alarms, messages, windows)
-    dataset.write_case(out, index, x, counts, jumps)
-    record = {
-        "wall_time": round(result.wall_time, 3),
-        "alarms": [a.__dict__ for a in monitor.alarms],
-    }
-    records.mark_done(out, case.name, record)
-    return record
-
-
 def _safe(
     out: Path, index: int, case: Case, copies: int, trace: bool, bus: str = "rbs_local"
 ) -> tuple[int, dict | str]:
@@ -261,16 +223,18 @@ def run_matrix(
     if scheduler is None:  # a cluster's workers keep caches of their own
         _announce(p)
     with Executor(workers, scheduler) as submit:
+        made = 0  # cases done in the making of the data set (the nominal ones)
         if record is None or not (out / dataset.ARRAYS).exists():
-            _create(out, p, submit)
+            made = _create(out, p, submit, bus)
         else:  # made before: resumed or reused only while its profiles run as they did
             _same_references(out, p, submit)
         todo = [(i, c) for i, c in enumerate(p.cases) if not records.is_done(out, c.name)]
-        skipped = len(p.cases) - len(todo)
-        if skipped:
-            report(f"resuming: {skipped} of {len(p.cases)} cases already done")
+        done = len(p.cases) - len(todo)
+        if done > made:
+            report(f"resuming: {done - made} of {len(p.cases)} cases already done")
         failed: list[str] = []
-        done = skipped
+        if progress is not None and done:
+            progress(done, len(p.cases))
         tasks = [(out, i, c, p.noise_copies, p.trace, bus) for i, c in todo]
         for index, summary in submit.each(_safe, tasks):
             done += 1
@@ -286,24 +250,41 @@ def run_matrix(
 
 def _announce(p: MatrixPlan) -> None:
     """What the workers make first where the cache lacks it, said here, a line a profile:
-    its nominal reference and the message rates of its cases' monitor (workers say nothing)."""
+    its nominal reference (unless its nominal case makes it) and the message rates of its
+    cases' monitor (workers say nothing)."""
+    nominal = _nominal_cases(p)
     for profile in dict.fromkeys(c.profile for c in p.cases):
         s = load_scenario(profile)
         s = s.replace(duration=p.cases[0].duration or s.duration)
-        Making(s.name, lacking(s, [None], reference=True)).tell()
+        case = nominal.get(profile)
+        apart = case is None or not stands_for_reference(case.scenario(), s)
+        Making(s.name, lacking(s, [None], reference=apart)).tell()
 
 
-def _create(out: Path, p: MatrixPlan, submit: Executor) -> None:
-    """The data set's arrays, from the nominal reference of every profile."""
+def _nominal_cases(p: MatrixPlan) -> dict[str, Case]:
+    return {c.profile: c for c in reversed(p.cases) if not c.faults}  # the first of each
+
+
+def _create(out: Path, p: MatrixPlan, submit: Executor, bus: str) -> int:
+    """The data set's arrays, from the nominal reference of every profile: where its
+    nominal case stands for it, that case runs first and its signals are the reference
+    (`caserun.nominal_first`), its rows written here. Returns how many cases that did."""
     profiles = list(dict.fromkeys(c.profile for c in p.cases))
-    duration = p.cases[0].duration
-    refs = dict(zip(profiles, submit.map(_reference, profiles, duration), strict=True))
+    nominal = _nominal_cases(p)
+    args = (p.cases[0].duration, nominal, out, p.trace, bus)
+    made = dict(zip(profiles, submit.map(nominal_first, profiles, *args), strict=True))
+    refs = {q: ref for q, (ref, _) in made.items()}
     db = load_file(load_scenario(profiles[0]).dbc)
     signals = [name for _, name, _ in db.monitored_signals()]
     messages = list(BusMonitor(db).rx)
     highest = max(int(n[1:]) for n in CATALOG)
     dataset.create(out, p.cases, p.noise_copies, p.key(), refs, signals, messages, highest)
     _write_record(out, p, complete=False, failed=[])
+    loops = [(q, loop) for q, (_, loop) in made.items() if loop is not None]
+    for q, loop in loops:
+        case = nominal[q]
+        write_rows(out, p.cases.index(case), case, p.noise_copies, loop, refs[q])
+    return len(loops)
 
 
 def _same_references(out: Path, p: MatrixPlan, submit: Executor) -> None:

@@ -12,6 +12,10 @@ for again (NACK) and its sender sends it once more (each keeps its last few): a 
 datagram costs a retry, never a frame. A participant that stays silent for ``SILENCE``
 seconds is named. Datagrams that are not of this format are counted and dropped; those of
 another run go to ``handle`` (the scheduler stops when another run's frames reach it).
+
+Where the kernel's helper is built, an end waits for the TICKs of a tick in C (`GATHER`:
+the scheduler wakes its Python once a tick, not once for every TICK that comes up) and
+reads their frames in C; every other datagram takes the Python path, as all do without it.
 """
 
 from __future__ import annotations
