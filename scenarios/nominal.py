@@ -254,10 +254,12 @@ def reference(scenario: Scenario, making: Making | None = None) -> np.ndarray:
 
 
 def stands_for_reference(run: Scenario, scenario: Scenario) -> bool:
-    """Whether a run of ``run`` gives the reference of ``scenario``, bit for bit: it is that
-    scenario with no fault, no external node and no sensor noise, whatever its seed (such a
-    run draws no random number)."""
-    return run == _nominal(scenario, noise=False, seed=run.seed)
+    """Whether a run of ``run`` gives the reference of ``scenario``, bit for bit: it has no
+    fault, no external node and no sensor noise, and the reference's key (`key`: the cycle,
+    the vehicle, the bus, the testbed) is the same. Its seed does not count: such a run
+    draws no random number."""
+    plain = not run.faults and not run.external and not run.noise
+    return plain and key(run, "reference") == key(scenario, "reference")
 
 
 def reference_of(scenario: Scenario, signals: np.ndarray) -> np.ndarray:

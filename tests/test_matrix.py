@@ -3,6 +3,7 @@ Dask cluster, a killed matrix resumed, a failing case named while the others fin
 the detection scores of a small data set."""
 
 import json
+import shutil
 import signal
 import subprocess
 import time
@@ -11,10 +12,13 @@ import numpy as np
 import pytest
 from support import rbs_cmd
 
+from cosim.bus import BusSpec
 from cosim.errors import ConfigError
-from scenarios.nominal import residual_thresholds
+from scenarios.nominal import reference, residual_thresholds, stands_for_reference
+from scenarios.run import run
 from scenarios.scenario import load_scenario
-from studies.dataset import load_dataset
+from studies.cases import Case
+from studies.dataset import load_dataset, references
 from studies.matrix import plan, run_matrix
 from studies.scoring import score, summary
 
@@ -32,6 +36,30 @@ def pooled(tmp_path_factory):
     out = tmp_path_factory.mktemp("pool")
     record = run_matrix(out, small(), workers=2, report=lambda _: None)
     return out, record
+
+
+def test_each_nominal_case_is_its_profiles_reference_bit_for_bit(
+    pooled, tmp_path, fmu, monkeypatch
+):
+    """A fresh data set takes each nominal case's signals as its profile's reference: with no
+    fault and no sensor noise the case's seed draws nothing. Made apart in an empty cache,
+    with the profile's own seed, the reference is the same to the bit."""
+    out, _ = pooled
+    stored = references(out)
+    shutil.copytree(fmu.parent, tmp_path / "fmu")
+    monkeypatch.setenv("RBS_CACHE_DIR", str(tmp_path))
+    nominal = [c for c in small().cases if not c.faults]
+    assert len(nominal) == 2
+    for case in nominal:
+        s = load_scenario(case.profile).replace(duration=20.0)
+        assert case.seed != s.seed and stands_for_reference(case.scenario(), s)
+        made = reference(s)
+        assert made.tobytes() == stored[case.profile].tobytes()
+        assert run(case.scenario(), None, BusSpec(bitrate=None)).signals.tobytes() == made.tobytes()
+    s = load_scenario("profile1").replace(duration=20.0)
+    assert not stands_for_reference(Case("profile1", FAULTS[0], 20.0, 1).scenario(), s)
+    assert not stands_for_reference(nominal[0].scenario().replace(noise=True), s)
+    assert not stands_for_reference(nominal[0].scenario().replace(duration=30.0), s)
 
 
 def test_the_tensor_and_its_labels(pooled):
