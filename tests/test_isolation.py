@@ -93,7 +93,9 @@ def wait_for_nodes(proc: subprocess.Popen, n: int = 8, timeout: float = 60) -> l
 def test_two_runs_on_one_port_never_mix(tmp_path, clean):
     port = str(free_port())
     args = ["run", "profile2", "--duration", "8", "--bus", "udp_multicast", "--port", port]
-    first = start([*args, "--out", str(tmp_path / "first")])
+    # paced, so that it is surely still running when the second comes (unpaced it may end
+    # first: 8 s of the run take well under a second on udp_multicast); the bits are the same
+    first = start([*args, "--realtime", "2", "--out", str(tmp_path / "first")])
     wait_for_nodes(first)
     time.sleep(1.0)
     second = start([*args, "--out", str(tmp_path / "second")])
@@ -119,6 +121,8 @@ def test_stray_datagrams_on_every_port_of_a_run_change_nothing(tmp_path, clean):
             "udp_multicast",
             "--port",
             str(port),
+            "--realtime",
+            "2",  # 4 s of wall time for the strays to reach (the same bits)
             "--out",
             str(tmp_path),
         ]
