@@ -26,6 +26,7 @@ import numpy as np
 
 from cosim.bus import BusSpec
 from cosim.codec import load_file
+from cosim.errors import SimulationError
 from cosim.files import atomic_write
 from cosim.measurement import SAMPLE_PERIOD, noise_copy
 from cosim.paths import cache_dir
@@ -267,6 +268,11 @@ def reference_of(scenario: Scenario, signals: np.ndarray) -> np.ndarray:
     (the signals of a run that `stands_for_reference`, made by its caller)."""
     found = _cached_reference(scenario)
     if found is not None:
+        if not np.array_equal(found, signals, equal_nan=True):
+            raise SimulationError(
+                f"{scenario.name}: a run that stands for its nominal reference gave other "
+                f"signals than the reference in {reference_path(scenario)}"
+            )
         return found
     with atomic_write(reference_path(scenario), "wb") as f:
         np.save(f, signals)

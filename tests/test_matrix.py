@@ -13,8 +13,8 @@ import pytest
 from support import rbs_cmd
 
 from cosim.bus import BusSpec
-from cosim.errors import ConfigError
-from scenarios.nominal import reference, residual_thresholds, stands_for_reference
+from cosim.errors import ConfigError, SimulationError
+from scenarios.nominal import reference, reference_of, residual_thresholds, stands_for_reference
 from scenarios.run import run
 from scenarios.scenario import load_scenario
 from studies.cases import Case
@@ -60,6 +60,8 @@ def test_each_nominal_case_is_its_profiles_reference_bit_for_bit(
     assert not stands_for_reference(Case("profile1", FAULTS[0], 20.0, 1).scenario(), s)
     assert not stands_for_reference(nominal[0].scenario().replace(noise=True), s)
     assert not stands_for_reference(nominal[0].scenario().replace(duration=30.0), s)
+    with pytest.raises(SimulationError, match="other signals than the reference"):
+        reference_of(s, reference(s) + 1.0)  # a run that should have stood for it, and did not
 
 
 def test_the_tensor_and_its_labels(pooled):

@@ -7,6 +7,7 @@ A whole udp_multicast run compiled against pure Python: tests/test_native.py."""
 
 import socket
 import time
+from unittest import mock
 
 import pytest
 from hypothesis import given, settings
@@ -38,16 +39,15 @@ def frames(draw, max_size=12):
 
 
 def python_payload(frames_) -> bytes:
-    parts = [wire._RECORD.pack(wire._flags(f), f.dlc, len(f.data), bytes(f.data)) for f in frames_]
-    return b"".join(parts)
+    """wire.frames_payload's own Python path (the helper left out)."""
+    with mock.patch.object(wire, "KERNEL", None):
+        return wire.frames_payload(frames_)
 
 
 def python_frames(payload, count, skip, t, wanted):
-    out = []
-    for sender, n, part in wire.read_sections(payload, count):
-        if sender != skip:
-            out += wire.read_frames(part, n, t, wanted)
-    return sorted(out, key=lambda f: f.arbitration_id)
+    """wire.tick_frames's own Python path (the helper left out)."""
+    with mock.patch.object(wire, "KERNEL", None):
+        return wire.tick_frames(payload, count, skip, t, wanted)
 
 
 def fields(frames_) -> list[tuple]:

@@ -34,15 +34,10 @@
 
 static unsigned char datagram[MAX_DATAGRAM];
 
-static unsigned long le(const unsigned char *p, int n) {
-    unsigned long v = 0;
-    for (int i = n - 1; i >= 0; i--) v = v << 8 | p[i];
-    return v;
-}
-
-static unsigned long long le64(const unsigned char *p) {
+/* The little-endian unsigned integer of n bytes at p (n <= 8). */
+static unsigned long long le(const unsigned char *p, int n) {
     unsigned long long v = 0;
-    for (int i = 7; i >= 0; i--) v = v << 8 | p[i];
+    for (int i = n - 1; i >= 0; i--) v = v << 8 | p[i];
     return v;
 }
 
@@ -57,7 +52,7 @@ static double now(void) {
 static int take(const unsigned char *d, Py_ssize_t n, unsigned long long run,
                 unsigned long tick, const unsigned char *want, PyObject *box, PyObject *others) {
     int ours = n >= HEADER && memcmp(d, "RBS1", 4) == 0 && d[4] == KIND_TICK &&
-               n == HEADER + (Py_ssize_t)le(d + 30, 2) && le64(d + 8) == run &&
+               n == HEADER + (Py_ssize_t)le(d + 30, 2) && le(d + 8, 8) == run &&
                le(d + 16, 4) == tick && want[d[5]];
     if (!ours) {
         PyObject *raw = PyBytes_FromStringAndSize((const char *)d, n);
@@ -73,7 +68,7 @@ static int take(const unsigned char *d, Py_ssize_t n, unsigned long long run,
         Py_DECREF(sender);
         return have < 0 ? -1 : 0;
     }
-    PyObject *entry = Py_BuildValue("(ky#)", le(d + 28, 2), (const char *)d + HEADER,
+    PyObject *entry = Py_BuildValue("(ky#)", (unsigned long)le(d + 28, 2), (const char *)d + HEADER,
                                     n - HEADER);
     int r = entry == NULL ? -1 : PyDict_SetItem(box, sender, entry);
     Py_XDECREF(entry);
@@ -155,7 +150,7 @@ typedef struct {
 /* A record's frame, as wire.read_frames makes it: NULL with no error set where the Python
  * code raises. */
 static PyObject *record_frame(const unsigned char *r, PyObject *t) {
-    unsigned long word = le(r, 4);
+    unsigned long word = (unsigned long)le(r, 4);
     unsigned n = r[5];
     if (n == DIGEST) return NULL;
     PyObject *id = PyLong_FromUnsignedLong(word & ID_MASK);
@@ -210,7 +205,7 @@ PyObject *ticks_frames(PyObject *module, PyObject *const *args, Py_ssize_t nargs
         if (bytes != frames * RECORD) goto bad;
         for (long i = 0; i < frames; i++) {
             const unsigned char *r = p + start + i * RECORD;
-            unsigned long word = le(r, 4), id = word & ID_MASK;
+            unsigned long word = (unsigned long)le(r, 4), id = word & ID_MASK;
             if (wanted && !(word & EXTENDED) && (id >= 2048 || !(wanted[id >> 3] >> (id & 7) & 1)))
                 continue;
             if (got == MAX_FRAMES) goto bad;
