@@ -79,3 +79,23 @@ def wait_for_node(parent: int, name: str) -> int:
                 return int(pid)
         time.sleep(0.2)
     raise AssertionError(f"node process {name} never started")
+
+
+def like_in_process(ours, theirs) -> None:
+    """An external BCU's run (signals.parquet tables) against the in-process one: the state of
+    charge within 0.1 %, the rest within 1 % of each signal's span. The BCU's first frame
+    comes on its own clock, within its first 100 ms cycle of the run's start or a tick after;
+    until then its signal samples 0, as for any message not heard yet, so the state of charge
+    is compared from the sample where it was heard on (the second at most)."""
+    import numpy as np
+
+    assert ours.column_names == theirs.column_names
+    for name in ours.column_names:
+        a, b = ours[name].to_numpy(), theirs[name].to_numpy()
+        span = max(float(b.max() - b.min()), 1.0)
+        if name == "Battery_SOC":
+            heard_from = int(np.flatnonzero(a)[0]) if a.any() else len(a)
+            assert heard_from <= 2, (name, "first heard at sample", heard_from)
+            a, b = a[heard_from:], b[heard_from:]
+        limit = 1e-3 if name == "Battery_SOC" else 0.01 * span
+        assert abs(a - b).max() <= limit, (name, abs(a - b).max())

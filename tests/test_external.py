@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-from support import rbs_cmd
+from support import like_in_process, rbs_cmd
 from test_backends import frames
 from test_silkit import in_process, rbs, registry, run_on_a_registry
 
@@ -146,10 +146,7 @@ def test_a_plain_python_can_bcu_by_the_wall_clock_takes_the_bcus_place(tmp_path)
     assert abs(manifest["summary"]["gateway"]["external_frames"]["bcu"] - 40) <= 3
     local = in_process(tmp_path / "local", 4.0, "F9:onset=2.5", "F12:onset=2.5")
     ours, theirs = (pq.read_table(p / "signals.parquet") for p in (tmp_path / "run", local))
-    for name in ours.column_names:  # the state of charge within 0.1 %, the rest within 1 %
-        a, b = ours[name].to_numpy(), theirs[name].to_numpy()
-        limit = 1e-3 if name == "Battery_SOC" else 0.01 * max(float(b.max() - b.min()), 1.0)
-        assert abs(a - b).max() <= limit, (name, abs(a - b).max())
+    like_in_process(ours, theirs)  # the state of charge within 0.1 %, the rest within 1 %
     alarms = [line.split() for line in run.stdout.splitlines() if line.strip().startswith("first")]
     assert alarms and all(float(a[1]) >= 2.5 for a in alarms), run.stdout
     assert {a[4] for a in alarms} >= {"EngineParam_ECU", "BattParam_ECU"}, run.stdout

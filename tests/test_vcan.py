@@ -25,9 +25,9 @@ from pathlib import Path
 
 import can
 import cantools
-import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from support import like_in_process
 
 pytestmark = pytest.mark.vcan
 
@@ -465,22 +465,9 @@ def test_a_plain_python_can_bcu_on_vcan0_takes_the_bcus_place_by_the_wall_clock(
     assert abs(heard - 10 * DURATION) <= 3, gateway
     pace = manifest["summary"]["pace"]
     record_property("external BCU", f"{heard} frames of it heard, pace {pace}")
-    # the signals: within 0.1 % of the state of charge, the rest as in the in-process run.
-    # The BCU's first frame comes on its own clock, within its first 100 ms cycle of the
-    # run's start or a tick after; until then its signal samples 0, as for any message not
-    # heard yet: the state of charge is compared from the sample where it was heard on.
+    # the signals: within 0.1 % of the state of charge, the rest as in the in-process run
     ours = pq.read_table(external_run / "run" / "signals.parquet")
-    theirs = pq.read_table(reference / "signals.parquet")
-    assert ours.column_names == theirs.column_names
-    for name in ours.column_names:
-        a, b = ours[name].to_numpy(), theirs[name].to_numpy()
-        span = max(float(b.max() - b.min()), 1.0)
-        if name == "Battery_SOC":
-            heard_from = int(np.flatnonzero(a)[0]) if a.any() else len(a)
-            assert heard_from <= 2, (name, "first heard at sample", heard_from)
-            a, b = a[heard_from:], b[heard_from:]
-        limit = 1e-3 if name == "Battery_SOC" else 0.01 * span
-        assert abs(a - b).max() <= limit, (name, abs(a - b).max())
+    like_in_process(ours, pq.read_table(reference / "signals.parquet"))
     # the monitor, on the run's ticks: nothing before the faults' onset, their alarms after
     stdout = (external_run / "stdout.txt").read_text()
     alarms = [line.split() for line in stdout.splitlines() if line.strip().startswith("first")]
