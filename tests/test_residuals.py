@@ -11,6 +11,7 @@ import pytest
 from support import rbs_cmd, vehicle_db
 
 from cosim.measurement import noise_copy
+from cosim.node import Inputs, NodeContext
 from diagnosis import residuals as R
 from diagnosis.online.residual_node import ResidualMonitor
 from scenarios.nominal import reference, residual_thresholds
@@ -111,6 +112,32 @@ def test_the_online_monitor_raises_what_the_offline_test_finds(short):
     assert sorted(online) == sorted(offline) and online
     assert {test for _, test, _ in online} == {"residual", "cusum", "coupling"}
     assert all(t >= 30 for t, _, _ in online)
+
+
+def test_the_online_monitor_takes_no_signal_for_0_before_its_message_is_heard(short):
+    """An ECU of the user's own may speak late: until its first frame its signals have no
+    value, and the residual tests see no residual there; once heard, they test it."""
+    ref, th = reference(short), residual_thresholds(short)
+    monitor = ResidualMonitor(DB, ref, th)
+    monitor.start(NodeContext(dt=short.dt, seed=0))
+    late = DB.signal_message["Battery_SOC"]
+    inputs, every = Inputs(short.dt), round(0.1 / short.dt)
+    for k in range(0, 40 * every, every):  # 4 s: the others heard, the battery's message not
+        inputs.tick, j = k, k // every
+        for i, name in enumerate(NAMES):
+            if DB.signal_message[name] != late:
+                inputs.values[name] = float(ref[j, i])
+                inputs.last_tick[DB.signal_message[name]] = k
+        monitor.step(k * short.dt, inputs)
+    assert monitor.alarms == []
+    for k in range(40 * every, 60 * every, every):  # heard, and far off the reference
+        inputs.tick, j = k, k // every
+        for i, name in enumerate(NAMES):
+            inputs.values[name] = float(ref[j, i]) * (2.0 if name == "Battery_SOC" else 1.0)
+            inputs.last_tick[DB.signal_message[name]] = k
+        monitor.step(k * short.dt, inputs)
+    assert monitor.alarms and {a.message for a in monitor.alarms} == {"Battery_SOC"}
+    assert min(a.time for a in monitor.alarms) >= 4.0
 
 
 @pytest.mark.slow

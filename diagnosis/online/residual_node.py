@@ -3,7 +3,12 @@ them with the nominal reference and raises an alarm each time a signal's statist
 threshold: the windowed sum of squared, noise-scaled residuals of eq. (26) (test "residual"),
 the two-sided CUSUM beside it (test "cusum") and, where its thresholds have one, the
 acceleration-coupling test (test "coupling"); `diagnosis.residuals` has the statistics and
-how their thresholds are learned."""
+how their thresholds are learned.
+
+A signal whose message has not been heard yet has no value to test: its residual counts as 0
+until its first frame comes. In process every message is heard by the first sample that reads
+it, so this changes nothing there; a node of the user's own that starts late (an external
+ECU paced by the wall clock) is not taken for a sensor reading 0 before it speaks."""
 
 from __future__ import annotations
 
@@ -39,6 +44,7 @@ class ResidualMonitor(Node):
         self.monitored = db.monitored_signals()
         self.names = [name for _, name, _ in self.monitored]
         self.rx = tuple(sorted({db.signal_message[n] for n in self.names}))
+        self.carriers = [db.signal_message[n] for n in self.names]  # each signal's message
         self.ref = ref
         self.scale = noise_scale(ref)
         self.cusum_scale = np.stack([cusum_scale(ref, f) for f in CUSUM_FLOORS], axis=1)
@@ -58,6 +64,7 @@ class ResidualMonitor(Node):
             self.coupling = CouplingGLR(self.ref, acceleration(self.ref, self.names))
         self.raised = {test: np.zeros(len(self.names), bool) for test in TESTS}
         self.folder = ctx.folder
+        self.all_heard = False
 
     def step(self, t: float, rx: Inputs):
         k = rx.tick
@@ -66,6 +73,10 @@ class ResidualMonitor(Node):
             return {}
         values = rx.values
         r = np.array([values.get(n, 0.0) for n in self.names]) - self.ref[j]
+        if not self.all_heard:
+            unheard = [i for i, m in enumerate(self.carriers) if m not in rx.last_tick]
+            r[unheard] = 0.0
+            self.all_heard = not unheard
         z = r / self.scale[j]
         self.squares[j % (WINDOW + 1)] = z * z
         self._raise(t, "residual", self.squares.sum(axis=0) > self.thresholds.sums, "S")
