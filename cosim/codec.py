@@ -293,12 +293,21 @@ def load_file(path: str | Path) -> Database:
     """The database of the DBC file at ``path`` (as cantools' ``load_file``); a ConfigError
     names the file when it cannot be read."""
     path = Path(path)
+    return Database.from_text(_dbc_text(path), path.name)
+
+
+def dbc_sha256(path: str | Path) -> str:
+    """``load_file(path).sha256`` without parsing the file: what a cache key needs of it."""
+    return hashlib.sha256(_dbc_text(Path(path)).encode()).hexdigest()
+
+
+def _dbc_text(path: Path) -> str:
+    """A DBC file's text: UTF-8, or else cp1252 (what CANoe writes; cantools' default)."""
     try:
         data = path.read_bytes()
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read the DBC: {exc.strerror}") from None
     try:
-        text = data.decode("utf-8")
+        return data.decode("utf-8")
     except UnicodeDecodeError:
-        text = data.decode("cp1252", errors="replace")  # what CANoe writes; cantools' default
-    return Database.from_text(text, path.name)
+        return data.decode("cp1252", errors="replace")

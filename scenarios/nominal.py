@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.bus import BusSpec
-from cosim.codec import load_file
+from cosim.codec import dbc_sha256, load_file
 from cosim.errors import SimulationError
 from cosim.files import atomic_write
 from cosim.measurement import SAMPLE_PERIOD, noise_copy
@@ -97,7 +97,7 @@ def key(scenario: Scenario, kind: str, *settings) -> str:
         kind.encode(),
         code_hash().encode(),
         sha256(fmu_path()).encode(),
-        load_file(scenario.dbc).sha256.encode(),
+        dbc_sha256(scenario.dbc).encode(),
         np.asarray(cycle.time, "<f8").tobytes(),
         np.asarray(cycle.values, "<f8").tobytes(),
         repr(shape).encode(),

@@ -118,3 +118,18 @@ def test_every_message_round_trips_through_cantools():
         decoded = m.decode(encoded, decode_choices=False)
         for s in m.signals:
             assert decoded[s.name] == pytest.approx(values[s.name], abs=s.scale), (m.name, s.name)
+
+
+def test_a_dbcs_digest_without_parsing_it_is_the_loaded_ones(tmp_path):
+    """Cache keys take the DBC's digest from `dbc_sha256`, which reads the file as
+    `load_file` does (UTF-8, else cp1252) without parsing it."""
+    from cosim.codec import dbc_sha256, load_file
+    from cosim.errors import ConfigError
+
+    assert dbc_sha256(DEFAULT_DBC) == load_file(DEFAULT_DBC).sha256
+    text = DEFAULT_DBC.read_text(encoding="utf-8").replace('"Battery state', '"Batterie \xe9tat')
+    cp1252 = tmp_path / "cp1252.dbc"
+    cp1252.write_bytes(text.encode("cp1252"))
+    assert dbc_sha256(cp1252) == load_file(cp1252).sha256 != dbc_sha256(DEFAULT_DBC)
+    with pytest.raises(ConfigError, match="missing.dbc: cannot read the DBC"):
+        dbc_sha256(tmp_path / "missing.dbc")
