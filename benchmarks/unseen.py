@@ -64,6 +64,7 @@ CANDIDATES = {
     "DMFD, without resolve": dict(resolve=None),
     "DMFD, without hold": dict(hold=False),
     "DMFD, before": BEFORE | dict(decision="longest"),
+    "DMFD, signature of any one cycle": dict(signature="any-cycle"),
 }
 
 
@@ -218,7 +219,11 @@ def main() -> None:
     text, _ = transfer_study([train, augment], test, args.test / "diagnosis-augmented")
     print(text)
     P, y = pattern_matrix(train), train.label.astype(int)
-    for name in ("DMFD, the fault active the longest", "DMFD, before"):
+    for name in (
+        "DMFD, the fault active the longest",
+        "DMFD, before",
+        "DMFD, signature of any one cycle",
+    ):
         model = DMFDClassifier(layout_of(test), **CANDIDATES[name]).fit(P, y)
         acc = 100 * np.mean(model.predict(pattern_matrix(test)) == test.label)
         print(f"{name:<36}{acc:>8.1f} %")

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from diagnosis.byref import groups
+from diagnosis.features import REFERENCE, blocks
 from diagnosis.fhmm import Model, needed, solve_many
 from diagnosis.outcomes import EPOCH, TestBank, TestClassifier, from_detection
 
@@ -28,7 +30,8 @@ class DMFDClassifier(TestClassifier):
     and ``prior``. ``signed``, ``resolve`` and ``hold`` are `TestBank`'s: by default the
     coupling's size, not its sign, the bias tests missing where a bias cannot show, and
     the counter tests held once failed, so that what is learned on one drive cycle holds on
-    another. ``decision``: see `decide`."""
+    another. ``decision``: see `decide`. ``signature="any-cycle"``: d_ij = 1 where the
+    fault fails the test on any one training drive cycle (`learn_signatures`)."""
 
     def __init__(
         self,
@@ -44,6 +47,7 @@ class DMFDClassifier(TestClassifier):
         resolve=1.0,
         hold=True,
         decision="needed",
+        signature="pooled",
     ):
         self.layout = layout
         self.epoch = epoch
@@ -65,6 +69,10 @@ class DMFDClassifier(TestClassifier):
         # longest, the decision until now); chosen on Profiles 1 and 2 and cycles derived
         # from them (`benchmarks/unseen.py --choose`)
         self.decision = decision
+        # "pooled" (d_ij from Pd_ij over all training patterns) or "any-cycle" (d_ij where
+        # Pd_ij is above F_j + delta on any training drive cycle, Pd_ij still pooled): see
+        # `learn_signatures`
+        self.signature = signature
 
     def _test_bank(self) -> TestBank:
         options = (self.coupling, self.signed, self.resolve, self.hold)
@@ -72,21 +80,13 @@ class DMFDClassifier(TestClassifier):
 
     def fit(self, X, y):
         self._check_decision()
+        if self.signature not in ("pooled", "any-cycle"):
+            raise ValueError(f'signature must be "pooled" or "any-cycle", got {self.signature!r}')
         X, y, o = self._fit_tests(X, y)
         base = self.nominal_
         self.faults_ = self.classes_[self.classes_ != base]
-        failed, seen = o == 1, o >= 0
-        nominal = y == base
-        F = (failed[nominal].sum(axis=(0, 2)) + 1) / (seen[nominal].sum(axis=(0, 2)) + 2)
-        after = from_detection(o)[:, None, :]
-        Pd = np.array(
-            [
-                ((failed & after)[y == f].sum(axis=(0, 2)) + 1)
-                / ((seen & after)[y == f].sum(axis=(0, 2)) + 2)
-                for f in self.faults_
-            ]
-        ).reshape(len(self.faults_), o.shape[1])
-        D = Pd > F[None, :] + self.delta
+        cycles = drive_cycles(X, self.layout) if self.signature == "any-cycle" else None
+        F, Pd, D = learn_signatures(o, y, self.faults_, base, self.delta, cycles)
         n_j = np.maximum(D.sum(axis=0), 1)
         Pf = np.broadcast_to(1 - (1 - F) ** (1 / n_j), D.shape)
         Pd = np.clip(np.maximum(Pd, Pf + 1e-6), CLIP, 1 - CLIP)
@@ -140,7 +140,7 @@ class DMFDClassifier(TestClassifier):
     def __setstate__(self, state):
         # a model saved before ``decision`` existed named the fault active the longest, and
         # goes on doing so
-        super().__setstate__({"decision": "longest"} | state)
+        super().__setstate__({"decision": "longest", "signature": "pooled"} | state)
 
     def _check_decision(self) -> None:
         if self.decision not in ("needed", "longest"):
@@ -152,3 +152,39 @@ class DMFDClassifier(TestClassifier):
         return [
             set(self.faults_[x.sum(axis=1) >= min_epochs].tolist()) for x in self.trajectories(X)
         ]
+
+
+def learn_signatures(o, y, faults, nominal, delta: float, cycles=None):
+    """F_j, Pd_ij and d_ij from training outcomes ``o`` (patterns, tests, epochs) and labels
+    ``y``: F_j over the nominal epochs, Pd_ij over the epochs of class i from its detection
+    on (both with one pass and one fail added), d_ij where Pd_ij > F_j + ``delta``. With
+    ``cycles`` (each pattern's drive cycle), d_ij is where that holds on any one cycle: a
+    test that a fault fails on one way of driving belongs to its signature on the others,
+    where its effects may be stronger (Pd_ij stays pooled)."""
+    failed, seen = o == 1, o >= 0
+    F = (failed[y == nominal].sum(axis=(0, 2)) + 1) / (seen[y == nominal].sum(axis=(0, 2)) + 2)
+    after = from_detection(o)[:, None, :]
+
+    def detected(mask):
+        return np.array(
+            [
+                ((failed & after)[mask & (y == f)].sum(axis=(0, 2)) + 1)
+                / ((seen & after)[mask & (y == f)].sum(axis=(0, 2)) + 2)
+                for f in faults
+            ]
+        ).reshape(len(faults), o.shape[1])
+
+    Pd = detected(np.ones(len(y), bool))
+    if cycles is None:
+        return F, Pd, Pd > F[None, :] + delta
+    per_cycle = np.stack([detected(cycles == c) for c in np.unique(cycles)])
+    return F, Pd, (per_cycle > F[None, None, :] + delta).any(axis=0)
+
+
+def drive_cycles(X, layout) -> np.ndarray:
+    """Each pattern's drive cycle: the patterns grouped by their reference block (one group
+    where the layout has none)."""
+    b = blocks(np.asarray(X), layout)
+    if REFERENCE not in b:
+        return np.zeros(len(X), int)
+    return groups(b[REFERENCE])[1]

@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from diagnosis.dmfd import DMFDClassifier
+from diagnosis.dmfd import DMFDClassifier, learn_signatures
 from diagnosis.fhmm import Model, needed, primal, solve
 
 
@@ -169,3 +169,22 @@ def test_a_model_saved_before_the_decision_existed_still_names_the_fault_active_
     new = DMFDClassifier.__new__(DMFDClassifier)
     new.__setstate__(fitted("needed").__getstate__())
     assert new.decision == "needed" and new.decide(obs).tolist() == [1]
+
+
+def test_a_test_a_fault_fails_on_one_drive_cycle_joins_its_signature_with_any_cycle():
+    """Fault 1 fails test 0 on the one pattern of cycle 0 and never on its nine of cycle 1;
+    test 1 it fails everywhere (its detection). Pooled, test 0 is too rare to be fault 1's;
+    by cycle, it is, with Pd still pooled."""
+    o = np.zeros((20, 2, 4), np.int8)
+    y = np.array([0] * 10 + [1] * 10)
+    cycles = np.array([0] * 5 + [1] * 5 + [0] + [1] * 9)
+    o[10:, 1] = 1
+    o[10, 0] = 1
+    F, Pd, D = learn_signatures(o, y, np.array([1]), 0, 0.1)
+    assert D.tolist() == [[False, True]] and F[0] == pytest.approx(1 / 42)
+    F2, Pd2, D2 = learn_signatures(o, y, np.array([1]), 0, 0.1, cycles)
+    assert D2.tolist() == [[True, True]]
+    assert np.array_equal(Pd2, Pd) and np.array_equal(F2, F)
+    assert Pd[0, 0] == pytest.approx(5 / 42)
+    with pytest.raises(ValueError, match="signature"):
+        DMFDClassifier(signature="any").fit(np.zeros((4, 3)), [0, 0, 1, 1])
