@@ -7,6 +7,8 @@ import cantools
 import pytest
 from support import vehicle_db
 
+from cosim.codec import dbc_sha256, load_file
+from cosim.errors import ConfigError
 from scenarios.scenario import VEHICLE_DBC as DEFAULT_DBC
 
 DB = cantools.database.load_file(str(DEFAULT_DBC))
@@ -123,9 +125,6 @@ def test_every_message_round_trips_through_cantools():
 def test_a_dbcs_digest_without_parsing_it_is_the_loaded_ones(tmp_path):
     """Cache keys take the DBC's digest from `dbc_sha256`, which reads the file as
     `load_file` does (UTF-8, else cp1252) without parsing it."""
-    from cosim.codec import dbc_sha256, load_file
-    from cosim.errors import ConfigError
-
     assert dbc_sha256(DEFAULT_DBC) == load_file(DEFAULT_DBC).sha256
     text = DEFAULT_DBC.read_text(encoding="utf-8").replace('"Battery state', '"Batterie \xe9tat')
     cp1252 = tmp_path / "cp1252.dbc"

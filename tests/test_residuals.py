@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from support import rbs_cmd, vehicle_db
 
-from cosim.measurement import noise_copy
+from cosim.measurement import noise_copy, samples_per_period
 from cosim.node import Inputs, NodeContext
 from diagnosis import residuals as R
 from diagnosis.online.residual_node import ResidualMonitor
@@ -121,7 +121,7 @@ def test_the_online_monitor_takes_no_signal_for_0_before_its_message_is_heard(sh
     monitor = ResidualMonitor(DB, ref, th)
     monitor.start(NodeContext(dt=short.dt, seed=0))
     late = DB.signal_message["Battery_SOC"]
-    inputs, every = Inputs(short.dt), round(0.1 / short.dt)
+    inputs, every = Inputs(short.dt), samples_per_period(short.dt)
     for k in range(0, 40 * every, every):  # 4 s: the others heard, the battery's message not
         inputs.tick, j = k, k // every
         for i, name in enumerate(NAMES):
