@@ -15,6 +15,7 @@ from importlib.metadata import EntryPoint, entry_points
 
 from cosim import __version__
 from cosim.errors import RbsError
+from cosim.memory import keep_freed_memory
 
 
 def from_env(variable: str, fallback=None):
@@ -63,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     # SIGTERM ends a command as Ctrl-C does, so that it cleans up (a scheduler stops its
     # node processes, partial files go); a node process sets its own handler
     signal.signal(signal.SIGTERM, _interrupt)
+    keep_freed_memory()  # the numeric work's arrays reused, not faulted in anew (here, workers)
     try:
         return int(args.func(args) or 0)
     except RbsError as exc:
