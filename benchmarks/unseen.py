@@ -44,6 +44,7 @@ import numpy as np
 
 from cosim.errors import RbsError
 from cosim.files import atomic_write
+from cosim.memory import keep_freed_memory
 from diagnosis.dmfd import DMFDClassifier
 from diagnosis.features import layout_of, pattern_matrix
 from scenarios.cycles import Cycle, concatenate, load_cycle, write_csv
@@ -56,15 +57,18 @@ from studies.report import class_names, pick, transfer_study
 from studies.scoring import score, summary, table
 
 PROFILES = ("profile3", "profile4")
-BEFORE = dict(coupling=True, signed=True, resolve=None, hold=False)  # DMFD's tests until now
+#: DMFD's tests before they were made to carry over to other cycles, and its signature
+#: before "any-cycle"
+BEFORE = dict(coupling=True, signed=True, resolve=None, hold=False, signature="pooled")
+POOLED = dict(signature="pooled")
 CANDIDATES = {
     "DMFD": {},
-    "DMFD, the fault active the longest": dict(decision="longest"),
+    "DMFD, the fault active the longest": dict(decision="longest") | POOLED,
     "DMFD, signed, without resolve or hold": dict(signed=True, resolve=None, hold=False),
     "DMFD, without resolve": dict(resolve=None),
     "DMFD, without hold": dict(hold=False),
     "DMFD, before": BEFORE | dict(decision="longest"),
-    "DMFD, signature of any one cycle": dict(signature="any-cycle"),
+    "DMFD, signature pooled (until now)": POOLED,
 }
 
 
@@ -208,6 +212,7 @@ def main() -> None:
     ap.add_argument("--onset", type=float, default=333.0, help="s (default: %(default)s)")
     ap.add_argument("--seed", type=int, default=1, help="of --test (default: %(default)s)")
     args = ap.parse_args()
+    keep_freed_memory()  # as the rbs commands do: arrays reused, here and in the workers
     if args.choose:
         choose(args)
         return
@@ -222,7 +227,7 @@ def main() -> None:
     for name in (
         "DMFD, the fault active the longest",
         "DMFD, before",
-        "DMFD, signature of any one cycle",
+        "DMFD, signature pooled (until now)",
     ):
         model = DMFDClassifier(layout_of(test), **CANDIDATES[name]).fit(P, y)
         acc = 100 * np.mean(model.predict(pattern_matrix(test)) == test.label)

@@ -30,8 +30,9 @@ class DMFDClassifier(TestClassifier):
     and ``prior``. ``signed``, ``resolve`` and ``hold`` are `TestBank`'s: by default the
     coupling's size, not its sign, the bias tests missing where a bias cannot show, and
     the counter tests held once failed, so that what is learned on one drive cycle holds on
-    another. ``decision``: see `decide`. ``signature="any-cycle"``: d_ij = 1 where the
-    fault fails the test on any one training drive cycle (`learn_signatures`)."""
+    another. ``decision``: see `decide`. ``signature``: d_ij = 1 where the fault fails the
+    test on any one training drive cycle ("any-cycle", the default) or on the training
+    patterns pooled ("pooled", the rule until now; `learn_signatures`)."""
 
     def __init__(
         self,
@@ -47,7 +48,7 @@ class DMFDClassifier(TestClassifier):
         resolve=1.0,
         hold=True,
         decision="needed",
-        signature="pooled",
+        signature="any-cycle",
     ):
         self.layout = layout
         self.epoch = epoch
@@ -69,9 +70,10 @@ class DMFDClassifier(TestClassifier):
         # longest, the decision until now); chosen on Profiles 1 and 2 and cycles derived
         # from them (`benchmarks/unseen.py --choose`)
         self.decision = decision
-        # "pooled" (d_ij from Pd_ij over all training patterns) or "any-cycle" (d_ij where
-        # Pd_ij is above F_j + delta on any training drive cycle, Pd_ij still pooled): see
-        # `learn_signatures`
+        # "any-cycle" (d_ij where Pd_ij is above F_j + delta on any training drive cycle, Pd_ij
+        # still pooled) or "pooled" (d_ij from Pd_ij over all training patterns): see
+        # `learn_signatures`; chosen on Profiles 1 and 2 and the cycles derived from them
+        # (`benchmarks/unseen.py --choose`), the same in Table 4
         self.signature = signature
 
     def _test_bank(self) -> TestBank:
@@ -139,7 +141,8 @@ class DMFDClassifier(TestClassifier):
 
     def __setstate__(self, state):
         # a model saved before ``decision`` existed named the fault active the longest, and
-        # goes on doing so
+        # one saved before ``signature`` existed learned its signature pooled: each goes on
+        # doing so
         super().__setstate__({"decision": "longest", "signature": "pooled"} | state)
 
     def _check_decision(self) -> None:

@@ -188,3 +188,10 @@ def test_a_test_a_fault_fails_on_one_drive_cycle_joins_its_signature_with_any_cy
     assert Pd[0, 0] == pytest.approx(5 / 42)
     with pytest.raises(ValueError, match="signature"):
         DMFDClassifier(signature="any").fit(np.zeros((4, 3)), [0, 0, 1, 1])
+    # any-cycle is the default; a model pickled before the option existed stays pooled
+    assert DMFDClassifier().signature == "any-cycle"
+    state = DMFDClassifier().__getstate__()
+    del state["signature"]
+    old = DMFDClassifier.__new__(DMFDClassifier)
+    old.__setstate__(state)
+    assert old.signature == "pooled"
