@@ -33,6 +33,7 @@ from unseen import confused, made
 
 from cosim.errors import RbsError
 from cosim.files import atomic_write
+from cosim.memory import keep_freed_memory
 from studies.dataset import load_dataset
 from studies.figures import severity_png
 from studies.report import pick, severity_study, transfer_study
@@ -139,6 +140,7 @@ def main() -> None:
     args = ap.parse_args()
     if any(s <= -1 or s == 0 for s in args.severities):
         ap.error(f"--severities: each must be above -1 and not 0, got {args.severities}")
+    keep_freed_memory()  # as the rbs commands do: arrays reused, here and in the workers
     (choose if args.choose else test_sets)(args)
 
 
