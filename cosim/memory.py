@@ -36,7 +36,7 @@ def keep_freed_memory() -> list[str]:
     """Raises glibc's trim and mmap thresholds in this process (where the user has not set
     them) and, through the environment, in the processes it starts from now on. Returns the
     variables it set ([] off glibc, or where all were set already)."""
-    if not _glibc():
+    if not on_glibc():
         return []
     try:
         mallopt = ctypes.CDLL(None).mallopt
@@ -53,7 +53,8 @@ def keep_freed_memory() -> list[str]:
     return done
 
 
-def _glibc() -> bool:
+def on_glibc() -> bool:
+    """Whether this process runs on glibc (whose ``mallopt`` this module calls)."""
     try:
         return os.confstr("CS_GNU_LIBC_VERSION").startswith("glibc")
     except (ValueError, OSError, AttributeError):  # not a name, or not a POSIX system

@@ -2,12 +2,15 @@
 
 import csv
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 from support import rbs_cmd
+
+from cosim.memory import TRIM_THRESHOLD, on_glibc
 
 
 def rbs(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -97,6 +100,28 @@ def test_the_parsers_load_no_heavy_module():
     loaded = set(json.loads(out.stdout))
     assert {"cosim.cli", "scenarios.cli", "studies.matrix_cli"} <= loaded  # it did build them
     assert sorted(m for m in loaded if m.split(".")[0] in HEAVY or m in HEAVY) == []
+
+
+KEEP = """
+import subprocess, sys
+from cosim.memory import keep_freed_memory
+print(keep_freed_memory())
+child = "import os; print(*(os.environ.get(f'MALLOC_{v}_THRESHOLD_') for v in ('TRIM', 'MMAP')))"
+print(subprocess.run([sys.executable, "-c", child], capture_output=True, text=True).stdout.strip())
+"""
+
+
+@pytest.mark.skipif(not on_glibc(), reason="glibc's allocator only")
+def test_rbs_keeps_freed_memory_in_the_processes_it_starts_and_leaves_what_the_user_set():
+    """What `rbs` does first (`cosim.memory`): glibc's trim threshold raised here (mallopt
+    said yes) and in a process started after; the mmap threshold the user set is left."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    env["MALLOC_MMAP_THRESHOLD_"] = "131072"
+    out = subprocess.run(
+        [sys.executable, "-c", KEEP], env=env, capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines() == ["['MALLOC_TRIM_THRESHOLD_']", f"{TRIM_THRESHOLD} 131072"]
 
 
 def test_the_command_line_has_the_kernels_figures():
