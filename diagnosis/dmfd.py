@@ -10,8 +10,7 @@ from __future__ import annotations
 import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from diagnosis.byref import groups
-from diagnosis.features import REFERENCE, blocks
+from diagnosis.features import cycles as drive_cycles
 from diagnosis.fhmm import Model, needed, solve_many
 from diagnosis.outcomes import EPOCH, TestBank, TestClassifier, from_detection
 
@@ -182,12 +181,3 @@ def learn_signatures(o, y, faults, nominal, delta: float, cycles=None):
         return F, Pd, Pd > F[None, :] + delta
     per_cycle = np.stack([detected(cycles == c) for c in np.unique(cycles)])
     return F, Pd, (per_cycle > F[None, None, :] + delta).any(axis=0)
-
-
-def drive_cycles(X, layout) -> np.ndarray:
-    """Each pattern's drive cycle: the patterns grouped by their reference block (one group
-    where the layout has none)."""
-    b = blocks(np.asarray(X), layout)
-    if REFERENCE not in b:
-        return np.zeros(len(X), int)
-    return groups(b[REFERENCE])[1]
