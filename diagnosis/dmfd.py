@@ -31,7 +31,9 @@ class DMFDClassifier(TestClassifier):
     the counter tests held once failed, so that what is learned on one drive cycle holds on
     another. ``decision``: see `decide`. ``signature``: d_ij = 1 where the fault fails the
     test on any one training drive cycle ("any-cycle", the default) or on the training
-    patterns pooled ("pooled", the rule until now; `learn_signatures`)."""
+    patterns pooled ("pooled", the rule until now; `learn_signatures`). ``bias``: `TestBank`'s
+    ("standardised" with ``margin=0.1`` names more at severities training never saw, but
+    not every pattern of Table 4: `benchmarks/dmfd_options.py`)."""
 
     def __init__(
         self,
@@ -48,6 +50,7 @@ class DMFDClassifier(TestClassifier):
         hold=True,
         decision="needed",
         signature="any-cycle",
+        bias="relative",
     ):
         self.layout = layout
         self.epoch = epoch
@@ -74,9 +77,10 @@ class DMFDClassifier(TestClassifier):
         # `learn_signatures`; chosen on Profiles 1 and 2 and the cycles derived from them
         # (`benchmarks/unseen.py --choose`), the same in Table 4
         self.signature = signature
+        self.bias = bias
 
     def _test_bank(self) -> TestBank:
-        options = (self.coupling, self.signed, self.resolve, self.hold)
+        options = (self.coupling, self.signed, self.resolve, self.hold, self.bias)
         return TestBank(self.layout, self.epoch, self.margin, *options)
 
     def fit(self, X, y):
@@ -142,7 +146,9 @@ class DMFDClassifier(TestClassifier):
         # a model saved before ``decision`` existed named the fault active the longest, and
         # one saved before ``signature`` existed learned its signature pooled: each goes on
         # doing so
-        super().__setstate__({"decision": "longest", "signature": "pooled"} | state)
+        super().__setstate__(
+            {"decision": "longest", "signature": "pooled", "bias": "relative"} | state
+        )
 
     def _check_decision(self) -> None:
         if self.decision not in ("needed", "longest"):

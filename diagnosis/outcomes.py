@@ -103,6 +103,11 @@ class TestBank(BaseEstimator):
       while the engine is off; a pass there says nothing about the sensor.
     - ``hold``: an alive-counter test, once failed, stays failed: old or lost data shows in
       the counters once, at the onset, and the message stays suspect after it.
+
+    And ``bias="standardised"``: each epoch's relative bias divided by its noise standard
+    error (`bias_spread`), about N(0, 1) on nominal noise in every epoch, so that one threshold
+    holds where the signal is strong as where it is weak ("relative", the default: b itself,
+    its threshold set by the epochs where b is noisiest).
     """
 
     def __init__(
@@ -114,6 +119,7 @@ class TestBank(BaseEstimator):
         signed=True,
         resolve=None,
         hold=False,
+        bias="relative",
     ):
         self.layout = layout
         self.epoch = epoch
@@ -122,9 +128,17 @@ class TestBank(BaseEstimator):
         self.signed = signed
         self.resolve = resolve
         self.hold = hold
+        self.bias = bias
 
     def statistics(self, X) -> tuple[np.ndarray, list[str]]:
         s, kinds = statistics(X, self.layout, self.epoch)
+        if self.bias not in ("relative", "standardised"):
+            raise ValueError(f'bias must be "relative" or "standardised", got {self.bias!r}')
+        if self.bias == "standardised":  # b / its noise standard error: sum(r ref) / spread
+            power, spread = bias_spread(X, self.layout, self.epoch)
+            j = power.shape[1]
+            s = s.copy()
+            s[:, :j] *= np.where(spread > 0, power / np.maximum(spread, 1e-300), 0.0)
         if not self.coupling:
             return s, kinds
         given = self.coupling == "given-bias"
@@ -182,9 +196,9 @@ class TestBank(BaseEstimator):
 
 
 @remembered
-def bias_unresolved(X, layout, epoch: float, bias: float) -> np.ndarray:
-    """(patterns, signals, epochs): True where an epoch's relative-bias estimate of a signal
-    has a noise standard error above ``bias`` (or the signal is zero throughout)."""
+def bias_spread(X, layout, epoch: float = EPOCH) -> tuple[np.ndarray, np.ndarray]:
+    """(patterns, signals, epochs) twice: each epoch's sum(ref^2), and sqrt(sum(s^2 ref^2)),
+    the noise standard error of its relative-bias estimate times that sum."""
     b = blocks(np.asarray(X), layout)
     ref = b.get(REFERENCE, np.ones_like(b[RESIDUALS]))
     first, inverse = groups(ref)  # a term of the reference alone: once a drive cycle
@@ -196,7 +210,15 @@ def bias_unresolved(X, layout, epoch: float, bias: float) -> np.ndarray:
     var = noise_variance(ref, axis=2)[:, :, :cut].reshape(n, j, e, per)
     power = square.sum(axis=3)
     spread = np.sqrt(np.einsum("njek,njek->nje", var, square))
-    return ((power <= 1e-12) | (spread > bias * np.maximum(power, 1e-300)))[inverse]
+    return power[inverse], spread[inverse]
+
+
+@remembered
+def bias_unresolved(X, layout, epoch: float, bias: float) -> np.ndarray:
+    """(patterns, signals, epochs): True where an epoch's relative-bias estimate of a signal
+    has a noise standard error above ``bias`` (or the signal is zero throughout)."""
+    power, spread = bias_spread(X, layout, epoch)
+    return (power <= 1e-12) | (spread > bias * np.maximum(power, 1e-300))
 
 
 def from_detection(o: np.ndarray) -> np.ndarray:

@@ -191,7 +191,7 @@ def test_a_test_a_fault_fails_on_one_drive_cycle_joins_its_signature_with_any_cy
     # any-cycle is the default; a model pickled before the option existed stays pooled
     assert DMFDClassifier().signature == "any-cycle"
     state = DMFDClassifier().__getstate__()
-    del state["signature"]
+    del state["signature"], state["bias"]
     old = DMFDClassifier.__new__(DMFDClassifier)
     old.__setstate__(state)
-    assert old.signature == "pooled"
+    assert old.signature == "pooled" and old.bias == "relative"

@@ -180,3 +180,23 @@ def test_a_held_counter_test_stays_failed_after_the_epoch_it_failed_in():
         bank = outcomes.TestBank(layout, epoch=10.0, hold=hold).fit(x_nom, np.zeros(3))
         o = bank.outcomes(x)
         assert o[:, bank.events_].tolist() == [[expected]] * 3
+
+
+def test_a_standardised_bias_test_reads_the_bias_in_units_of_its_noise_error():
+    ref, a, layout, row, rng = _bank_rows()
+    nominal = np.vstack([row(noise_copy(ref, rng) - ref) for _ in range(20)])
+    relative = outcomes.TestBank(layout, epoch=50.0).fit(nominal, np.zeros(20))
+    scaled = outcomes.TestBank(layout, epoch=50.0, bias="standardised").fit(nominal, np.zeros(20))
+    biased = row(noise_copy(ref, rng) - ref + 0.02 * ref)  # both sensors read 2 % high
+    b, z = relative.statistics(biased)[0][0, :2], scaled.statistics(biased)[0][0, :2]
+    power, spread = outcomes.bias_spread(biased, layout, 50.0)
+    seen = spread[0] > 0
+    assert z[seen] == pytest.approx(b[seen] * power[0][seen] / spread[0][seen])
+    assert (z[~seen] == 0).all()  # the second signal while it is zero: nothing to see
+    # on nominal noise about N(0, 1) on every epoch, whatever the signal's power there
+    z_nom = scaled.statistics(nominal)[0][:, :2][np.broadcast_to(seen, (20, 2, 4))]
+    assert np.abs(z_nom).max() < 5 and 0.5 < z_nom.std() < 1.5
+    # the rest of the statistics are the relative bank's, bit for bit
+    assert (scaled.statistics(biased)[0][:, 2:] == relative.statistics(biased)[0][:, 2:]).all()
+    with pytest.raises(ValueError, match="bias must be"):
+        outcomes.TestBank(layout, bias="z").fit(nominal, np.zeros(20))
