@@ -22,6 +22,7 @@ import can
 from cosim.errors import SimulationError
 from cosim.lockstep import Pacer
 from cosim.runtime import NodeRuntime
+from cosim.transports.children import end_children
 from cosim.transports.lockstep import wire
 from cosim.transports.lockstep.channel import Link, Lockstep
 from cosim.transports.lockstep.peer import Hub
@@ -183,19 +184,8 @@ class Scheduler:
         """Ends every node still running and leaves the channel."""
         if not self.finished or why:
             self.peer.send(wire.ABORT, payload=(why or "the scheduler stopped").encode())
-        for i, proc in enumerate(self.procs):
-            try:
-                proc.wait(timeout=5 if self.finished else 0.5)
-            except subprocess.TimeoutExpired:
-                if i in self.heard:
-                    proc.terminate()
-                else:  # still starting up: it has written nothing, and is too early to be quiet
-                    proc.kill()
-        for proc in self.procs:
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        starting = set(range(len(self.procs))) - self.heard  # they have written nothing
+        end_children(self.procs, 5 if self.finished else 0.5, starting)
         self.link.close()
 
 

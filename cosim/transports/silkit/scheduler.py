@@ -34,6 +34,7 @@ from collections.abc import Callable, Mapping, Sequence
 from cosim.errors import SimulationError
 from cosim.lockstep import Pacer
 from cosim.runtime import NodeRuntime
+from cosim.transports.children import end_children
 from cosim.transports.lockstep.scheduler import PaceWatch
 from cosim.transports.silkit import capi
 from cosim.transports.silkit.install import need
@@ -276,16 +277,9 @@ class SilKitRun:
 
     def close(self) -> None:
         """Ends the group processes still running, leaves SIL Kit, stops the registry."""
-        for _, proc in self.procs:
-            try:
-                proc.wait(timeout=5 if self.watch.finished else 0.5)
-            except subprocess.TimeoutExpired:
-                proc.terminate()
-        for _, proc in self.procs:
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        seen = self.watch.states  # not yet a participant: still starting, it has written nothing
+        starting = {i for i, (group, _) in enumerate(self.procs) if group not in seen}
+        end_children([proc for _, proc in self.procs], 5 if self.watch.finished else 0.5, starting)
         self.part.close()
         if self.registry is not None:
             self.registry.close()
