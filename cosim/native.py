@@ -27,6 +27,7 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from types import ModuleType
 
@@ -84,6 +85,28 @@ def identity(cc: str) -> str:
 def compiler_key(cc: str) -> str:
     """The part of a build's cache key that names its compiler."""
     return hashlib.sha256(identity(cc).encode()).hexdigest()[:8]
+
+
+def build_library(
+    cc: str, flags: list[str], sources: list[Path], target: Path, libraries: list[str] = ()
+) -> subprocess.CompletedProcess:
+    """``cc flags sources -o target libraries``, made as that one call makes it (each source
+    compiled on its own) but the sources compiled side by side, one compiler a core, into
+    objects beside ``target``, then linked. Returns the first failed step, else the link."""
+    objects = [target.with_name(f"{target.name}.{i}.o") for i in range(len(sources))]
+    compile_flags = [f for f in flags if f != "-shared"]
+
+    def one(source: Path, obj: Path) -> subprocess.CompletedProcess:
+        command = [cc, *compile_flags, "-c", str(source), "-o", str(obj)]
+        return subprocess.run(command, capture_output=True, text=True)
+
+    with ThreadPoolExecutor(max(1, min(len(sources), os.cpu_count() or 1))) as pool:
+        done = list(pool.map(one, sources, objects))
+    failed = [r for r in done if r.returncode != 0]
+    if failed:
+        return failed[0]
+    command = [cc, *flags, *map(str, objects), "-o", str(target), *libraries]
+    return subprocess.run(command, capture_output=True, text=True)
 
 
 def pure() -> bool:
@@ -145,8 +168,7 @@ def _built(name: str, sources: list[Path], what: str, depends: list[Path]) -> Pa
     folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="rbs-native-", dir=folder) as tmp:
         staged = Path(tmp) / target.name
-        command = [cc, *EXTENSION_FLAGS, f"-I{include}", *map(str, sources), "-o", str(staged)]
-        result = subprocess.run(command, capture_output=True, text=True)
+        result = build_library(cc, [*EXTENSION_FLAGS, f"-I{include}"], sources, staged)
         if result.returncode != 0:
             errors = [line for line in result.stderr.splitlines() if "error" in line]
             first = errors[0] if errors else result.stderr.strip()[:200]

@@ -171,17 +171,20 @@ def cross_validate(
     progress: Callable[[str, int], None] | None = None,
     workers: int = 1,
     timed: int = TIMED,
+    meanwhile: Callable[[], object] | None = None,
 ) -> dict[str, Result]:
     """Every candidate fitted and tested on every fold (a fresh clone each time), the folds on
     ``workers`` processes (the patterns shared with them, not copied for each fold). The test
     times are those of the first ``timed`` folds, where each method computes everything of
-    the test half itself; in the others the methods share what they compute of it too."""
+    the test half itself; in the others the methods share what they compute of it too.
+    ``meanwhile``: work for this process while the folds run (`side_by_side`)."""
     results = {name: Result(confusion=np.zeros((len(classes),) * 2, int)) for name in candidates}
     calls = [
         delayed(_fold)(P, y, candidates, train, test, f < timed)
         for f, (train, test) in enumerate(folds)
     ]
-    for f, ((_, test), fold) in enumerate(zip(folds, side_by_side(calls, workers), strict=True)):
+    found = side_by_side(calls, workers, meanwhile)
+    for f, ((_, test), fold) in enumerate(zip(folds, found, strict=True)):
         for name, (predicted, elapsed, alone) in fold.items():
             res = results[name]
             res.accuracy.append(float(np.mean(predicted == y[test])))
@@ -194,11 +197,15 @@ def cross_validate(
     return results
 
 
-def side_by_side(calls: list, workers: int):
+def side_by_side(calls: list, workers: int, meanwhile: Callable[[], object] | None = None):
     """The results of joblib's ``delayed`` calls, in their order, as each is ready, on up to
     ``workers`` processes; large arrays they take are memory-mapped to the processes, not
-    copied for each call."""
-    return Parallel(n_jobs=max(1, min(workers, len(calls))), return_as="generator")(calls)
+    copied for each call. ``meanwhile`` runs here once the calls are on their way (on one
+    worker, after them): work that this process would otherwise do with a core idle."""
+    found = Parallel(n_jobs=max(1, min(workers, len(calls))), return_as="generator")(calls)
+    if meanwhile is not None:
+        meanwhile()
+    return found
 
 
 def _fold(P, y, candidates, train, test, timed: bool = True) -> dict[str, tuple]:

@@ -39,34 +39,53 @@ def layout_of(ds) -> tuple[tuple[str, int, int], ...]:
     return out + ((ACCELERATION, 1, k),) if SPEED in ds.signals else out
 
 
-def rows(parts: dict[str, np.ndarray], layout) -> np.ndarray:
+def rows(parts: dict[str, np.ndarray], layout, shared=None, of=None) -> np.ndarray:
     """Pattern rows, float32, from their blocks (each patterns x series x length) in the
-    order of ``layout``: the inverse of `blocks`."""
-    n = len(next(iter(parts.values())))
-    return np.hstack([np.asarray(parts[name], np.float32).reshape(n, -1) for name, *_ in layout])
+    order of ``layout``: the inverse of `blocks`. Blocks in ``shared`` are given once for
+    a group of patterns (groups x series x length), pattern i's being group ``of[i]``.
+    Each block is written straight into the rows, never copied for each pattern first."""
+    n = len(next(iter(parts.values()))) if parts else len(of)
+    sizes = [series * length for _, series, length in layout]
+    out = np.empty((n, sum(sizes)), np.float32)
+    start = 0
+    for (name, *_), size in zip(layout, sizes, strict=True):
+        block = out[:, start : start + size]
+        if name in parts:
+            block[...] = np.reshape(parts[name], (n, size))
+        else:
+            values = np.asarray(shared[name])
+            values = values.reshape(len(values), size)
+            for g in np.unique(of):
+                block[of == g] = values[g]
+        start += size
+    return out
 
 
-def pattern_rows(residuals, rates, counters, ref, signals, layout) -> np.ndarray:
+def pattern_rows(residuals, rates, counters, ref, signals, layout, of=None) -> np.ndarray:
     """Pattern rows from what a pattern is made of: residuals (patterns, signals, samples),
-    message counts and counter alarms (patterns, messages, windows), the reference
-    (patterns, samples, signals) of ``signals``; the acceleration is derived from it."""
-    parts = {
-        RESIDUALS: residuals,
-        RATES: rates,
-        COUNTERS: counters,
-        REFERENCE: np.asarray(ref).transpose(0, 2, 1),
-    }
+    message counts and counter alarms (patterns, messages, windows), the references
+    (references, samples, signals) of ``signals``, pattern i's being ``ref[of[i]]`` (by
+    default each pattern its own); the acceleration is derived from them."""
+    ref = np.asarray(ref)
+    of = np.arange(len(residuals)) if of is None else np.asarray(of)
+    shared = {REFERENCE: ref.transpose(0, 2, 1)}
     if SPEED in signals:
-        parts[ACCELERATION] = acceleration(ref, signals)[:, None, :]
-    return rows(parts, layout)
+        shared[ACCELERATION] = acceleration(ref, signals)[:, None, :]
+    own = {RESIDUALS: residuals, RATES: rates, COUNTERS: counters}
+    return rows(own, layout, shared, of)
 
 
 def pattern_matrix(ds, index=None) -> np.ndarray:
     """The data set's patterns (all, or those of ``index``) as rows, float32."""
-    index = np.arange(len(ds)) if index is None else np.asarray(index)
-    ref = ds.reference[ds.profile[index]]
+    index = slice(None) if index is None else np.asarray(index)
     return pattern_rows(
-        ds.X[index], ds.rates[index], ds.counters[index], ref, ds.signals, layout_of(ds)
+        ds.X[index],
+        ds.rates[index],
+        ds.counters[index],
+        ds.reference,
+        ds.signals,
+        layout_of(ds),
+        ds.profile[index],
     )
 
 

@@ -12,6 +12,7 @@ run side by side on worker processes, as Table 4's do; the curve does not depend
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,6 +51,11 @@ def _scores(features, y, train, components):
     return mpls.transform(features)
 
 
+def leaky_scores(features: dict[str, np.ndarray], y, components: int = COMPONENTS) -> dict:
+    """By feature set, the PLS scores of every pattern from a fit on all of them: the leak."""
+    return {f: _scores(F, y, np.arange(len(y)), components) for f, F in features.items()}
+
+
 def curves(
     features: dict[str, np.ndarray],
     classifiers: dict[str, object],
@@ -59,21 +65,26 @@ def curves(
     components: int = COMPONENTS,
     at: int = 4,
     workers: int = 1,
+    leak: dict[str, np.ndarray] | None = None,
+    meanwhile: Callable[[], object] | None = None,
 ) -> dict[str, Curve]:
     """Accuracy against A for every feature set x classifier, in fold (the reduction fitted
     on the training half) and leaky (fitted on all patterns, labels included, then the
-    classifier alone cross-validated on the same folds), the folds on ``workers`` processes;
-    keys "FEATURES + CLASSIFIER"."""
+    classifier alone cross-validated on the same folds), the folds of every feature set on
+    ``workers`` processes at once; keys "FEATURES + CLASSIFIER". ``leak``: `leaky_scores`,
+    where made already; ``meanwhile``: work for this process while the folds run."""
+    leak = leaky_scores(features, y, components) if leak is None else leak
+    calls = [
+        delayed(_fold)(F, leak[fname], y, classifiers, train, test, components, at, classes)
+        for fname, F in features.items()
+        for train, test in folds
+    ]
+    found = list(side_by_side(calls, workers, meanwhile))
     out = {}
-    for fname, F in features.items():
-        leak = _scores(F, y, np.arange(len(y)), components)
-        calls = [
-            delayed(_fold)(F, leak, y, classifiers, train, test, components, at, classes)
-            for train, test in folds
-        ]
-        found = list(side_by_side(calls, workers))
+    for i, fname in enumerate(features):
+        mine = found[i * len(folds) : (i + 1) * len(folds)]
         for cname in classifiers:
-            acc, leaky, confusion = (np.array([f[cname][i] for f in found]) for i in range(3))
+            acc, leaky, confusion = (np.array([f[cname][k] for f in mine]) for k in range(3))
             out[f"{fname} + {cname}"] = Curve(acc, confusion.sum(axis=0), at, {"accuracy": leaky})
     return out
 

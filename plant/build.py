@@ -13,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 import zipfile
@@ -24,8 +23,8 @@ import fmpy
 from cosim import __version__
 from cosim.errors import BuildError
 from cosim.files import atomic_write
+from cosim.native import build_library, compiler_key
 from cosim.native import compiler as find_compiler
-from cosim.native import compiler_key
 from cosim.paths import cache_dir
 from plant import model_description
 
@@ -108,8 +107,8 @@ def fmu_path(cache: Path | None = None, cc: str | None = None, rebuild: bool = F
         folder.mkdir(parents=True, exist_ok=True)
         c_files = sum(p.suffix == ".c" for p in sources())
         print(
-            f"rbs: building the plant FMU from its {c_files} C sources with {compiler} (one "
-            "compile, a few seconds): cached for next time",
+            f"rbs: building the plant FMU from its {c_files} C sources with {compiler} (once, "
+            "a few seconds): cached for next time",
             file=sys.stderr,
             flush=True,
         )
@@ -135,22 +134,12 @@ def build(target: Path, compiler: str) -> None:
     binaries, suffix = platform_folder()
     with tempfile.TemporaryDirectory(prefix="rbs-fmu-") as tmp:
         library = Path(tmp) / f"{identifier}{suffix}"
-        command = [
-            compiler,
-            "-shared",
-            *CFLAGS,
-            f"-I{GENERIC_DIR}",
-            f"-I{MODEL_DIR}",
-            f"-I{FMI_HEADERS}",
-            *(str(p) for p in files if p.suffix == ".c"),
-            "-o",
-            str(library),
-            "-lm",
-        ]
-        result = subprocess.run(command, capture_output=True, text=True)
+        flags = ["-shared", *CFLAGS, f"-I{GENERIC_DIR}", f"-I{MODEL_DIR}", f"-I{FMI_HEADERS}"]
+        c_sources = [p for p in files if p.suffix == ".c"]
+        result = build_library(compiler, flags, c_sources, library, ["-lm"])
         if result.returncode != 0:
             raise BuildError(
-                f"compiling the plant FMU failed:\n{' '.join(command)}\n{result.stderr}"
+                f"compiling the plant FMU failed:\n{' '.join(result.args)}\n{result.stderr}"
             )
         staged = Path(tmp) / "staged.fmu"
         with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as zf:

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from cosim.errors import ConfigError
-from studies.matrix_cli import add_matrix_arguments, run_matrix_command, worker_count
+from studies.matrix_cli import add_matrix_arguments, matrix_and_detection, worker_count
 
 
 def add_diagnose_command(sub: argparse._SubParsersAction) -> None:
@@ -141,12 +141,10 @@ def add_reproduce_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from studies.dataset import load_dataset
-
     started = time.monotonic()
-    code = run_matrix_command(args)
+    code, ds = matrix_and_detection(args)
     if code:
         return code
-    print(table4_text(load_dataset(args.out), args.out / "diagnosis", workers=args.workers))
+    print(table4_text(ds, args.out / "diagnosis", workers=args.workers))
     print(f"reproduced in {time.monotonic() - started:.0f} s")
     return 0

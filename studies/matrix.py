@@ -208,10 +208,12 @@ def run_matrix(
     progress: Callable[[int, int], None] | None = None,
     report: Callable[[str], None] = print,
     bus: str = "rbs_local",
+    tail: Callable[[], object] | None = None,
 ) -> dict:
     """Runs every case of ``p`` not yet done into ``out``, on a local process pool of
     ``workers`` or on the Dask cluster at ``scheduler``, each case in its worker or on
-    ``bus`` "silkit" (`run_case`); returns the data set's record."""
+    ``bus`` "silkit" (`run_case`); returns the data set's record. ``tail`` runs here once
+    fewer cases are left than ``workers``: work for the core the pool no longer keeps busy."""
     out.mkdir(parents=True, exist_ok=True)
     record = dataset.read_record(out)
     if record is not None and record.get("plan") != p.key():
@@ -243,6 +245,9 @@ def run_matrix(
                 report(f"case {p.cases[index].name} failed: {summary}")
             if progress is not None:
                 progress(done, len(p.cases))
+            if tail is not None and len(p.cases) - done < workers:
+                tail, now = None, tail
+                now()
     record = _write_record(out, p, complete=not failed, failed=failed)
     record["wall_time"] = time.monotonic() - started
     return record

@@ -128,8 +128,14 @@ def worker_count(workers: int | None) -> int:
 
 
 def run_matrix_command(args: argparse.Namespace) -> int:
+    return matrix_and_detection(args)[0]
+
+
+def matrix_and_detection(args: argparse.Namespace) -> tuple[int, Dataset | None]:
+    """``rbs matrix``: the data set, then its detection scores; returns the exit code and
+    the data set (None where a case failed), read once for whatever comes next."""
     from studies.dataset import load_dataset
-    from studies.matrix import fixed_onsets, plan, random_pairs, run_matrix
+    from studies.matrix import fixed_onsets, plan, random_pairs
 
     faults = random_pairs(args.random_pairs, args.seed) if args.random_pairs else args.faults
     p = plan(
@@ -154,13 +160,43 @@ def run_matrix_command(args: argparse.Namespace) -> int:
         f"{len(p.cases)} runs x {p.noise_copies} noise copies = {p.patterns} patterns "
         f"on {where} -> {args.out}{note}"
     )
+    record, learned = _matrix(args, p, workers)
+    if record["failed"]:
+        print(
+            f"failed: {', '.join(record['failed'])} (the others are done and can be diagnosed; "
+            "rerun the same command to retry these)"
+        )
+        return 1, None
+    print(f"matrix done in {record['wall_time']:.1f} s")
+    ds = load_dataset(args.out)
+    print(sizes_text(ds))
+    detection(ds, args.profiles, args.duration, workers, learned or None)
+    return 0, ds
+
+
+def _matrix(args: argparse.Namespace, p, workers: int) -> tuple[dict, dict]:
+    """`run_matrix` of plan ``p`` with a progress bar; returns its record and the residual
+    thresholds learned while its last cases ran (empty where they were not)."""
     from tqdm import tqdm  # after the plan: a plan refused costs no more than its checks
+
+    from studies.matrix import run_matrix
 
     bar = tqdm(total=len(p.cases), unit="run", disable=not sys.stderr.isatty())
 
     def progress(done: int, total: int) -> None:
         bar.n = done
         bar.refresh()
+
+    learned: dict = {}
+
+    def tail() -> None:  # what the detection needs, made while the last cases run
+        try:
+            learned.update(thresholds_of(args.profiles, args.duration))
+        except Exception:  # noqa: BLE001 - met again, and said, by the detection itself
+            learned.clear()
+        import matplotlib.pyplot  # noqa: F401 - and what it runs on, loaded meanwhile
+
+        import studies.scoring  # noqa: F401
 
     try:
         record = run_matrix(
@@ -171,20 +207,11 @@ def run_matrix_command(args: argparse.Namespace) -> int:
             progress,
             report=lambda text: tqdm.write(text),
             bus=args.bus,
+            tail=tail,
         )
     finally:
         bar.close()
-    if record["failed"]:
-        print(
-            f"failed: {', '.join(record['failed'])} (the others are done and can be diagnosed; "
-            "rerun the same command to retry these)"
-        )
-        return 1
-    print(f"matrix done in {record['wall_time']:.1f} s")
-    ds = load_dataset(args.out)
-    print(sizes_text(ds))
-    detection(ds, args.profiles, args.duration, workers)
-    return 0
+    return record, learned
 
 
 def sizes_text(ds: Dataset) -> str:
@@ -206,21 +233,36 @@ def sizes_text(ds: Dataset) -> str:
     )
 
 
-def detection(ds: Dataset, profiles: list[str], duration: float | None, workers: int = 1) -> None:
-    """The bus monitor scored against the fault ledger (detection.json), the patterns on
-    ``workers`` processes, and Figs. 13-15."""
+def thresholds_of(profiles: list[str], duration: float | None) -> dict:
+    """The residual tests' thresholds of each profile at the data set's ``duration``."""
     from scenarios.nominal import residual_thresholds
     from scenarios.scenario import load_scenario
+
+    found = {}
+    for spec in profiles:
+        s = load_scenario(spec)
+        found[spec] = residual_thresholds(s.replace(duration=duration or s.duration))
+    return found
+
+
+def detection(
+    ds: Dataset, profiles: list[str], duration: float | None, workers: int = 1, thresholds=None
+) -> None:
+    """The bus monitor scored against the fault ledger (detection.json), the patterns on
+    ``workers`` processes, and Figs. 13-15; ``thresholds``: `thresholds_of` the profiles,
+    where learned already."""
     from studies.figures import figures
     from studies.scoring import score, summary, table
 
-    thresholds = {}
-    for spec in profiles:
-        s = load_scenario(spec)
-        thresholds[spec] = residual_thresholds(s.replace(duration=duration or s.duration))
-    summ = summary(score(ds, thresholds, workers))
+    thresholds = thresholds or thresholds_of(profiles, duration)
+    drawn: list[Path] = []  # the figures, drawn here while the workers score
+
+    def draw() -> None:
+        drawn.extend(figures(ds, thresholds, ds.path / "figures"))
+
+    summ = summary(score(ds, thresholds, workers, draw))
     print(table(summ))
     with atomic_write(ds.path / "detection.json") as f:
         json.dump(summ, f, indent=1)
-    for path in figures(ds, thresholds, ds.path / "figures"):
+    for path in drawn:
         print(f"wrote {path}")

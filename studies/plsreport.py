@@ -13,7 +13,7 @@ import numpy as np
 from cosim.files import atomic_write, save_figure
 from diagnosis import evaluation as ev
 from diagnosis.features import Windowed
-from diagnosis.plscurve import COMPONENTS, curves, weak_pairs
+from diagnosis.plscurve import COMPONENTS, curves, leaky_scores, weak_pairs
 
 #: The rows of the analysis: method name of Table 4 -> (feature set, classifier).
 ROWS = {
@@ -33,13 +33,23 @@ def features(P: np.ndarray, layout) -> dict[str, np.ndarray]:
     }
 
 
+def inputs(P: np.ndarray, y: np.ndarray, layout) -> tuple[dict, dict]:
+    """What the analysis's folds take: the `features` and their `leaky_scores`."""
+    found = features(P, layout)
+    return found, leaky_scores(found, y)
+
+
 def a_curve_study(
-    P, y, folds, classes, labels, layout, out: Path, workers: int = 1
+    P, y, folds, classes, labels, layout, out: Path, workers: int = 1, made=None, meanwhile=None
 ) -> tuple[str, dict]:
     """The analysis, as printed text and a record, the folds on ``workers`` processes; writes
-    a_curve.png and a_curve.json."""
+    a_curve.png and a_curve.json. ``made``: its `inputs`, where made already; ``meanwhile``:
+    work for this process while the folds run."""
     classifiers = {"SVM": ev.svm(), "KNN": ev.knn()}
-    found = curves(features(P, layout), classifiers, y, folds, classes, workers=workers)
+    F, leak = inputs(P, y, layout) if made is None else made
+    found = curves(
+        F, classifiers, y, folds, classes, workers=workers, leak=leak, meanwhile=meanwhile
+    )
     record = {"A": list(range(1, COMPONENTS + 1)), "at": AT, "methods": {}}
     for name, (fname, cname) in ROWS.items():
         c = found[f"{fname} + {cname}"]

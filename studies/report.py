@@ -16,7 +16,7 @@ from diagnosis import evaluation as ev
 from diagnosis.features import layout_of, pattern_matrix
 from studies.dataset import Dataset
 from studies.figures import confusion_png
-from studies.plsreport import a_curve_study
+from studies.plsreport import a_curve_study, inputs
 
 NOTE = (
     "Ours: 5x2 cross-validation, stratified by class, the same ten folds for every method; "
@@ -113,18 +113,50 @@ def table4_study(
             f"(half of them train, and the methods' own 3-fold search splits those); {few} has "
             f"{counts.min()}: make the data set with more --noise-copies"
         )
-    P = pattern_matrix(ds)
-    candidates = pick(names, layout_of(ds))
+    P, layout = pattern_matrix(ds), layout_of(ds)
+    candidates = pick(names, layout)
     folds = ev.splits(y, seed)
-    results = ev.cross_validate(P, y, candidates, folds, classes, progress, workers)
+    made: list = []  # the analysis's inputs, made here while the folds run
+
+    def prepare() -> None:
+        made.append(inputs(P, y, layout))
+
+    results = ev.cross_validate(
+        P, y, candidates, folds, classes, progress, workers, meanwhile=prepare if curve else None
+    )
+    wall = time.monotonic() - started
     summaries = {n: r.summary() for n, r in results.items()}
     best = max(summaries, key=lambda n: summaries[n]["accuracy"])
     tests = {
         f"{best} vs {n}": ev.paired_tests(results[best], results[n]) for n in results if n != best
     }
     labels = class_names(classes)
-    confusions(results, labels, out)
-    record = {
+    text = _text(summaries, tests, best)
+    draw = lambda: confusions(results, labels, out)  # noqa: E731
+    if curve:  # the confusions drawn while its folds run
+        curve_text, _ = a_curve_study(
+            P, y, folds, classes, labels, layout, out, workers, *made, draw
+        )
+        text += ["", curve_text, f"wrote {out / 'a_curve.png'}"]
+    else:
+        draw()
+    record = _record(ds, labels, seed, summaries, tests, wall)
+    with atomic_write(out / "table4.json") as f:
+        json.dump(record, f, indent=1)
+    with atomic_write(out / "table4.md") as f:
+        f.write(ev.markdown(summaries, tests, NOTE))
+    return "\n".join(text), record
+
+
+def _text(summaries: dict, tests: dict, best: str) -> list[str]:
+    text = [ev.table4(summaries), "", f"paired tests, the best ({best}) against each:"]
+    for pair, t in tests.items():
+        text.append(f"  {pair:<60} t = {t['t']} (p {t['p_t']}), F = {t['f']} (p {t['p_f']})")
+    return text
+
+
+def _record(ds: Dataset, labels, seed: int, summaries: dict, tests: dict, wall: float) -> dict:
+    return {
         "patterns": len(ds),
         "classes": labels,
         "seed": seed,
@@ -134,19 +166,8 @@ def table4_study(
             n: dict(zip(("accuracy", "std", "test_time"), v, strict=True))
             for n, v in ev.PAPER.items()
         },
-        "wall_time": round(time.monotonic() - started, 1),
+        "wall_time": round(wall, 1),
     }
-    with atomic_write(out / "table4.json") as f:
-        json.dump(record, f, indent=1)
-    with atomic_write(out / "table4.md") as f:
-        f.write(ev.markdown(summaries, tests, NOTE))
-    text = [ev.table4(summaries), "", f"paired tests, the best ({best}) against each:"]
-    for pair, t in tests.items():
-        text.append(f"  {pair:<60} t = {t['t']} (p {t['p_t']}), F = {t['f']} (p {t['p_f']})")
-    if curve:
-        curve_text, _ = a_curve_study(P, y, folds, classes, labels, layout_of(ds), out, workers)
-        text += ["", curve_text, f"wrote {out / 'a_curve.png'}"]
-    return "\n".join(text), record
 
 
 def transfer_study(

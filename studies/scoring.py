@@ -97,14 +97,15 @@ def score_pattern(ds: Dataset, p: int, thresholds: Thresholds) -> PatternScore:
 
 
 def score(
-    ds: Dataset, thresholds: Mapping[str, Thresholds], workers: int = 1
+    ds: Dataset, thresholds: Mapping[str, Thresholds], workers: int = 1, meanwhile=None
 ) -> list[PatternScore]:
     """Every pattern's score, in order; ``thresholds`` of the residual tests by profile name;
-    the patterns shared out to ``workers`` processes (the same scores whatever their number)."""
+    the patterns shared out to ``workers`` processes (the same scores whatever their number).
+    ``meanwhile``: work for this process while they score."""
     _ = ds.X  # read once here and memory-mapped to the workers, not read again by each
     parts = np.array_split(np.arange(len(ds)), max(1, min(workers, len(ds))))
     calls = [delayed(_score_part)(ds, part, thresholds) for part in parts]
-    return [s for found in side_by_side(calls, workers) for s in found]
+    return [s for found in side_by_side(calls, workers, meanwhile) for s in found]
 
 
 def _score_part(ds: Dataset, patterns, thresholds: Mapping[str, Thresholds]) -> list:
