@@ -63,6 +63,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cosim.measurement import NOISE_SCALE, NOISE_VARIANCE, SAMPLE_PERIOD
+from diagnosis.memo import remembered
 
 WINDOW = 50  # L of eq. (26): the sum runs over L + 1 samples
 FLOOR = 0.01  # the noise scale's floor, a share of the signal's largest |reference|
@@ -97,6 +98,7 @@ def noise_variance(ref: np.ndarray, axis: int = 0, floor: float = FLOOR) -> np.n
     return v
 
 
+@remembered
 def noise_scale(ref: np.ndarray, axis: int = 0) -> np.ndarray:
     """s_ij: the sensor noise's standard deviation at each reference value, floored."""
     return np.sqrt(noise_variance(ref, axis))
@@ -138,6 +140,7 @@ def drift(delta: float = DELTA) -> float:
     return delta / (2.0 * NOISE_SCALE)
 
 
+@remembered
 def cusum_scale(ref: np.ndarray, floor: float) -> np.ndarray:
     """s': the CUSUM's noise scale of every sample and signal of a reference (samples x
     signals), floored at ``floor`` of each signal's largest |reference|."""
@@ -181,6 +184,7 @@ def learn_cusum(
     return margin * peak + 1.0
 
 
+@remembered
 def coupling_weights(ref: np.ndarray) -> np.ndarray:
     """w = 1 / s'^2 of the coupling test, every sample and signal of a reference."""
     return 1.0 / noise_variance(np.asarray(ref, np.float64), floor=COUPLING_FLOOR)

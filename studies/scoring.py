@@ -19,6 +19,7 @@ import numpy as np
 from joblib import delayed
 
 from diagnosis.evaluation import side_by_side
+from diagnosis.memo import frozen
 from diagnosis.residuals import Thresholds, acceleration, coupling_glr, cusum_over, statistic
 from studies.dataset import Dataset
 
@@ -58,9 +59,11 @@ def rising_alarms(over: np.ndarray, period: float, names, test: str) -> list:
     return [(round(float(k_) * period, 6), test, names[j_]) for k_, j_ in zip(k, j, strict=True)]
 
 
-def pattern_alarms(ds: Dataset, p: int, thresholds: Thresholds) -> list[tuple]:
-    """Every alarm of a pattern, in time order: both residual tests and the bus monitor's."""
-    ref = ds.reference[ds.profile[p]]
+def pattern_alarms(ds: Dataset, p: int, thresholds: Thresholds, refs=None) -> list[tuple]:
+    """Every alarm of a pattern, in time order: both residual tests and the bus monitor's.
+    ``refs``: the data set's references, `frozen` (what the tests take of each reference
+    alone is then computed once, not for each pattern)."""
+    ref = ds.reference[ds.profile[p]] if refs is None else refs[ds.profile[p]]
     r = ds.X[p].T
     alarms = residual_alarms(statistic(r, ref), thresholds.sums, ds.period, ds.signals)
     alarms += rising_alarms(cusum_over(r, ref, thresholds.cusum), ds.period, ds.signals, "cusum")
@@ -71,8 +74,8 @@ def pattern_alarms(ds: Dataset, p: int, thresholds: Thresholds) -> list[tuple]:
     return sorted(alarms)
 
 
-def score_pattern(ds: Dataset, p: int, thresholds: Thresholds) -> PatternScore:
-    alarms = pattern_alarms(ds, p, thresholds)
+def score_pattern(ds: Dataset, p: int, thresholds: Thresholds, refs=None) -> PatternScore:
+    alarms = pattern_alarms(ds, p, thresholds, refs)
     duration = len(ds.reference[ds.profile[p]]) * ds.period
     onset = min(f["onset"] for f in ds.ledger(p)) if ds.label[p] else None
     clean = duration if onset is None else min(onset, duration)
@@ -109,7 +112,8 @@ def score(
 
 
 def _score_part(ds: Dataset, patterns, thresholds: Mapping[str, Thresholds]) -> list:
-    return [score_pattern(ds, p, thresholds[ds.profiles[ds.profile[p]]]) for p in patterns]
+    refs = [frozen(r) for r in ds.reference]
+    return [score_pattern(ds, p, thresholds[ds.profiles[ds.profile[p]]], refs) for p in patterns]
 
 
 def _delays(group: list[PatternScore], name: str) -> dict:
