@@ -69,6 +69,8 @@ class Gateway(Node):
         self.heard = dict.fromkeys(self.external.values(), 0)
         self.ours = {(c.frame_id, c.is_extended) for c in db.codecs} - set(self.external)
         self.to_bus = self.foreign = self.echo = self.before = 0
+        self.sent: dict[tuple[int, bool], int] = {}  # by ID: frames sent, and heard back
+        self.back: dict[tuple[int, bool], int] = {}
 
     def start(self, ctx: NodeContext) -> None:
         self.dt = ctx.dt
@@ -84,6 +86,8 @@ class Gateway(Node):
         except can.CanError as exc:
             raise SimulationError(f"gateway: cannot send on {self.where}: {exc}") from None
         self.to_bus += 1
+        key = (frame.arbitration_id, frame.is_extended_id)
+        self.sent[key] = self.sent.get(key, 0) + 1
 
     def take(self, tick: int, t: float) -> list[can.Message]:
         """The external nodes' frames that came since the last tick, as frames of ``tick``."""
@@ -96,7 +100,7 @@ class Gateway(Node):
             node = self.external.get(key)
             if node is None or frame.is_remote_frame or frame.is_error_frame:
                 if key in self.ours:
-                    self._ours(frame)
+                    self._ours(frame, key)
                 else:
                     self.foreign += 1
                 continue
@@ -104,13 +108,15 @@ class Gateway(Node):
             out.append(make_frame(t, frame.arbitration_id, frame.is_extended_id, bytes(frame.data)))
         return self.relay(tick, out) if self.relay else out
 
-    def _ours(self, frame: can.Message) -> None:
+    def _ours(self, frame: can.Message, key: tuple[int, bool]) -> None:
         """A frame with one of the testbed's own IDs: its echo where the bus gives it back
-        (udp_multicast), else, or beyond the echo of what it sent, a second sender of the
-        testbed's messages (another run on this bus?), whose frames of the external nodes'
-        IDs would pass for theirs."""
+        (udp_multicast), else, or beyond the echo of what it sent of that ID, a second sender
+        of the testbed's messages (another run on this bus?), whose frames of the external
+        nodes' IDs would pass for theirs. Counted by ID, so that the ID named is the one
+        heard more often than sent, whatever echoes come between."""
         self.echo += 1
-        if self.echo > (self.to_bus if self.echoes else 0):
+        self.back[key] = self.back.get(key, 0) + 1
+        if self.back[key] > (self.sent.get(key, 0) if self.echoes else 0):
             raise SimulationError(
                 f"gateway: {self.where} carries frames of the testbed's own messages "
                 f"(ID 0x{frame.arbitration_id:X}) from another sender: another run on this bus?"
