@@ -68,7 +68,7 @@ class Gateway(Node):
         self.pace: PaceWatch | None = None  # from the first tick on
         self.heard = dict.fromkeys(self.external.values(), 0)
         self.ours = {(c.frame_id, c.is_extended) for c in db.codecs} - set(self.external)
-        self.to_bus = self.foreign = self.echo = self.before = 0
+        self.to_bus = self.foreign = self.before = 0
         self.sent: dict[tuple[int, bool], int] = {}  # by ID: frames sent, and heard back
         self.back: dict[tuple[int, bool], int] = {}
 
@@ -114,7 +114,6 @@ class Gateway(Node):
         of the testbed's messages (another run on this bus?), whose frames of the external
         nodes' IDs would pass for theirs. Counted by ID, so that the ID named is the one
         heard more often than sent, whatever echoes come between."""
-        self.echo += 1
         self.back[key] = self.back.get(key, 0) + 1
         if self.back[key] > (self.sent.get(key, 0) if self.echoes else 0):
             raise SimulationError(
@@ -127,7 +126,7 @@ class Gateway(Node):
             "to_bus": self.to_bus,
             "external_frames": self.heard,
             "foreign_frames": self.foreign,
-            "frames_with_our_ids": self.echo,
+            "frames_with_our_ids": sum(self.back.values()),
             "before_the_start": self.before,
         }
 

@@ -200,8 +200,8 @@ def cross_validate(
 def side_by_side(calls: list, workers: int, meanwhile: Callable[[], object] | None = None):
     """The results of joblib's ``delayed`` calls, in their order, as each is ready, on up to
     ``workers`` processes; large arrays they take are memory-mapped to the processes, not
-    copied for each call. ``meanwhile`` runs here once the calls are on their way (on one
-    worker, after them): work that this process would otherwise do with a core idle."""
+    copied for each call. ``meanwhile`` runs here once the calls are on their way: work
+    that this process would otherwise do after them, with a core idle."""
     found = Parallel(n_jobs=max(1, min(workers, len(calls))), return_as="generator")(calls)
     if meanwhile is not None:
         meanwhile()
