@@ -34,11 +34,19 @@ from unseen import confused, made
 from cosim.errors import RbsError
 from cosim.files import atomic_write
 from cosim.memory import keep_freed_memory
+from diagnosis.dmfd import DMFDClassifier
+from diagnosis.features import layout_of, pattern_matrix
 from studies.dataset import load_dataset
 from studies.figures import severity_png
 from studies.report import pick, severity_study, transfer_study
 
 TEST, PROXY = ("profile3", "profile4"), ("profile1", "profile2")
+#: DMFD as it was before its coupling tests were the detection's windows, beside the default
+UNTIL_NOW = "DMFD, coupling from the run's start (until now)"
+
+
+def until_now(layout) -> dict[str, DMFDClassifier]:
+    return {UNTIL_NOW: DMFDClassifier(layout, coupling="given-bias")}
 
 
 def test_sets(args) -> None:
@@ -49,6 +57,12 @@ def test_sets(args) -> None:
         test = made(Path(f"runs/unseen-{s:g}"), TEST, args.seed, s, args.onset)
         text, record = transfer_study([train], test, test.path / "diagnosis")
         print(f"\nDelta = {s:g}, Profiles 3 and 4, onset {args.onset:g} s:\n{text}")
+        P, y, Pt = pattern_matrix(train), train.label.astype(int), pattern_matrix(test)
+        for name, model in until_now(layout_of(train)).items():
+            named = model.fit(P, y).predict(Pt)
+            record[name] = {"accuracy": round(100 * float(np.mean(named == test.label)), 2)}
+            wrong = ", ".join(k for k, _ in confused(test.label.astype(int), named).most_common(6))
+            print(f"{name}: {record[name]['accuracy']:.1f} %   {wrong}")
         for method, r in record.items():
             if "accuracy" in r:
                 accuracy.setdefault(method, {})[f"{s:g}"] = r["accuracy"]
@@ -87,8 +101,6 @@ def table(accuracy: dict[str, dict[str, float]], severities) -> None:
 
 def choose(args) -> None:
     train = load_dataset(args.train)
-    from diagnosis.features import layout_of, pattern_matrix
-
     P, y = pattern_matrix(train), train.label.astype(int)
     accuracy: dict[str, dict[str, float]] = {}
     for s in args.severities:
@@ -98,7 +110,7 @@ def choose(args) -> None:
             f"\nDelta = {s:g}, Profiles 1 and 2 again (seed 2), onset {args.onset:g} s: 1->2, 2->1"
         )
         best = None
-        for name, model in pick(None, layout_of(train)).items():
+        for name, model in (pick(None, layout_of(train)) | until_now(layout_of(train))).items():
             accs, named = [], np.zeros(len(yt), int)
             for a, b in ((0, 1), (1, 0)):
                 fit, test = train.profile == a, proxy.profile == b

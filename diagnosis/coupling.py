@@ -6,12 +6,17 @@ alone are computed once a drive cycle (`diagnosis.byref`), the same bits as for 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from diagnosis.byref import groups, members
 from diagnosis.features import ACCELERATION, PERIOD, REFERENCE, RESIDUALS, PatternTransform, blocks
 from diagnosis.memo import remembered
-from diagnosis.residuals import noise_variance
+from diagnosis.residuals import COUPLING_WINDOWS, coupling_weights, noise_variance
+
+#: patterns of one drive cycle whose windowed couplings are computed at once (memory)
+CHUNK = 8
 
 
 def epochs_of(samples: int, epoch: float) -> tuple[int, int]:
@@ -113,6 +118,82 @@ def _coupling_given_bias(b, e: int, per: int) -> np.ndarray:
     P = _by_cycle(wref, rr, inverse, e, per, np.float64).cumsum(axis=2)
     Q = _by_cycle(wa, rr, inverse, e, per, np.float64).cumsum(axis=2)
     return (A * Q - B * P) / np.sqrt(np.maximum(A * det, 1e-300))
+
+
+@remembered
+def coupling_windowed(X, layout, epoch: float | None = None) -> np.ndarray:
+    """`coupling_given_bias` over sliding windows, as the detection's coupling test reads the
+    plain coupling (`diagnosis.residuals.coupling_glr`): the z of the acceleration's
+    coefficient in the last W samples, for W of ``COUPLING_WINDOWS`` (5 to 160 s), weights at
+    the detection's noise floor (`coupling_weights`), the largest |z| over the windows ending
+    on every whole second (a window is over whole seconds; 0 before one is full). Each
+    epoch's largest, (patterns, signals, epochs); over the run, the largest. Evidence of
+    the fault's size now, diluted neither by the run before its onset nor by the stretches
+    where the torques it shows in are near zero."""
+    return _per_epoch(X, layout, epoch, _coupling_windowed)
+
+
+def _coupling_windowed(b, e: int, per: int) -> np.ndarray:
+    r = b[RESIDUALS]
+    n, j, _ = r.shape
+    step = math.gcd(per, round(1 / PERIOD), *COUPLING_WINDOWS)  # samples between window ends
+    ends = e * per // step  # whole steps in the epochs
+    first, inverse = groups(b[REFERENCE], b[ACCELERATION])
+    out = np.empty((n, j, e))
+    for g, rows in members(inverse):
+        ref = _steps(b[REFERENCE][first[g]], ends, step).astype(np.float64)
+        a = _steps(b[ACCELERATION][first[g]], ends, step).astype(np.float64)  # (1, ...)
+        w = _steps(coupling_weights(b[REFERENCE][first[g]].T).T, ends, step)
+        wref, wa = w * ref, w * a
+        gains = list(_window_gains(wref, wa, ref, a, step))
+        idx = np.arange(n)[rows]
+        for start in range(0, len(idx), CHUNK):
+            part = idx[start : start + CHUNK]
+            z = _windowed_z(_steps(r[part], ends, step), wref, wa, gains, step)
+            out[part] = z.reshape(len(part), j, e, -1).max(axis=3)
+    return out
+
+
+def _steps(x: np.ndarray, ends: int, step: int) -> np.ndarray:
+    """The samples of the whole steps, (..., steps, samples a step)."""
+    return x[..., : ends * step].reshape(*x.shape[:-1], ends, step)
+
+
+def _sums(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """sum(u v) of the samples up to the end of each step, (..., steps + 1) float64 from 0:
+    s[..., t] - s[..., t - W / step] is the sum over the window of W samples ending at step t."""
+    spec = "...sp,...sp->...s" if u.ndim == v.ndim else "jsp,njsp->njs"
+    per_step = np.einsum(spec, u, v, dtype=np.float64)
+    s = np.zeros((*per_step.shape[:-1], per_step.shape[-1] + 1))
+    np.cumsum(per_step, axis=-1, out=s[..., 1:])
+    return s
+
+
+def _window_gains(wref, wa, ref, a, step: int):
+    """For each window, what z = (A Q - B P) / sqrt(A (A C - B^2)) takes of the reference
+    alone (`coupling_given_bias`'s A, B, C over the window): its steps, the gains of Q and P."""
+    A, B, C = _sums(wref, ref), _sums(wref, a), _sums(wa, a)
+    for w in COUPLING_WINDOWS:
+        m = w // step
+        if m >= A.shape[-1]:
+            continue
+        a_, b_, c_ = (S[:, m:] - S[:, :-m] for S in (A, B, C))
+        det = np.maximum(a_ * c_ - b_ * b_, 1e-6 * a_ * c_ + 1e-300)
+        scale = 1.0 / np.sqrt(np.maximum(a_ * det, 1e-300))
+        yield m, a_ * scale, b_ * scale
+
+
+def _windowed_z(r: np.ndarray, wref, wa, gains, step: int) -> np.ndarray:
+    """The largest |z| over the windows ending on every step of residuals ``r`` (patterns,
+    signals, steps, samples a step) of one drive cycle: (patterns, signals, steps)."""
+    P, Q = _sums(wref, r), _sums(wa, r)
+    out = np.zeros(P[:, :, 1:].shape)
+    for m, gq, gp in gains:
+        z = (Q[:, :, m:] - Q[:, :, :-m]) * gq
+        z -= (P[:, :, m:] - P[:, :, :-m]) * gp
+        np.abs(z, out=z)
+        np.maximum(out[:, :, m - 1 :], z, out=out[:, :, m - 1 :])
+    return out
 
 
 class Coupling(PatternTransform):

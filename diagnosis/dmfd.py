@@ -25,15 +25,18 @@ class DMFDClassifier(TestClassifier):
     alarm rate F_j (nominal epochs), Pd_ij (the epochs of class i from its detection on),
     d_ij = 1 where Pd_ij > F_j + ``delta``, and Pf_ij such that the noisy OR of the absent
     faults reproduces F_j; a missing outcome (`TestBank`'s ``resolve``) counts in none of
-    them and weighs nothing in the inference. Pa = 1 / epochs; Pv and the prior are ``pv``
-    and ``prior``. ``signed``, ``resolve`` and ``hold`` are `TestBank`'s: by default the
-    coupling's size, not its sign, the bias tests missing where a bias cannot show, and
-    the counter tests held once failed, so that what is learned on one drive cycle holds on
-    another. ``decision``: see `decide`. ``signature``: d_ij = 1 where the fault fails the
-    test on any one training drive cycle ("any-cycle", the default) or on the training
-    patterns pooled ("pooled", the rule until now; `learn_signatures`). ``bias``: `TestBank`'s
-    ("standardised" with ``margin=0.1`` names more at severities training never saw, but
-    not every pattern of Table 4: `benchmarks/dmfd_options.py`)."""
+    them and weighs nothing in the inference. The coupling tests are by default the
+    detection's (``coupling="windowed"``): each epoch's largest coupling over windows of 5
+    to 160 s, so a heavier wheel's evidence is not diluted by the run before its onset.
+    Pa = 1 / epochs; Pv and the prior are ``pv`` and ``prior``. ``signed``, ``resolve`` and
+    ``hold`` are `TestBank`'s: by default the coupling's size, not its sign, the bias tests
+    missing where a bias cannot show, and the counter tests held once failed, so that what
+    is learned on one drive cycle holds on another. ``decision``: see `decide`.
+    ``signature``: d_ij = 1 where the fault fails the test on any one training drive cycle
+    ("any-cycle", the default) or on the training patterns pooled ("pooled", the rule until
+    now; `learn_signatures`). ``bias``: `TestBank`'s ("standardised" with ``margin=0.1``
+    names more at severities training never saw, but not every pattern of Table 4:
+    `benchmarks/dmfd_options.py`)."""
 
     def __init__(
         self,
@@ -44,7 +47,7 @@ class DMFDClassifier(TestClassifier):
         pv=1e-3,
         prior=1e-3,
         subgradient_steps=20,
-        coupling="given-bias",
+        coupling="windowed",
         signed=False,
         resolve=1.0,
         hold=True,
@@ -61,9 +64,12 @@ class DMFDClassifier(TestClassifier):
         # the most steps of an inference; 20 chosen on folds of other splits than the report's
         # (seed 100): 99.3 % in 1.6 ms a pattern, as many as with 100 steps in 6.6 ms
         self.subgradient_steps = subgradient_steps
-        # the acceleration-coupling tests too (`diagnosis.outcomes`): True, or "given-bias"
-        # for the coupling with each residual's relative bias taken out. The defaults of
-        # these four were chosen on Profiles 1 and 2 alone (`benchmarks/unseen.py --choose`)
+        # the acceleration-coupling tests too (`diagnosis.outcomes`): True, "given-bias" for
+        # the coupling with each residual's relative bias taken out, from the run's start,
+        # or "windowed", the same over the detection's sliding windows (the default since
+        # it names half the training's severity: chosen on Profiles 1 and 2 made again,
+        # `benchmarks/severities.py --choose`). The defaults of the other three were chosen
+        # on Profiles 1 and 2 alone (`benchmarks/unseen.py --choose`)
         self.coupling = coupling
         self.signed = signed
         self.resolve = resolve

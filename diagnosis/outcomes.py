@@ -12,7 +12,9 @@ fails (1):
   (the message-rate test), and the alive-counter alarms too many;
 - with ``coupling``, per signal the residual's coupling to the reference acceleration from
   the start of the run to the end of the epoch (`coupling`), too high or too low: evidence
-  that grows with the run, for a fault no single epoch shows (heavier wheels, F8).
+  that grows with the run, for a fault no single epoch shows (heavier wheels, F8); with
+  ``coupling="windowed"``, its largest size in the epoch over the detection's sliding
+  windows (`coupling_windowed`), too high: evidence of the fault's size now.
 
 Every threshold is learned from the nominal training patterns only: the largest deviation
 seen there, times ``1 + margin``.
@@ -26,7 +28,7 @@ from sklearn.utils.multiclass import unique_labels
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from diagnosis.byref import groups
-from diagnosis.coupling import coupling, coupling_given_bias
+from diagnosis.coupling import coupling, coupling_given_bias, coupling_windowed
 from diagnosis.coupling import epochs_of as _epochs
 from diagnosis.features import (
     COUNTERS,
@@ -95,7 +97,8 @@ class TestBank(BaseEstimator):
     - ``signed=False``: a coupling test fails on the size of the coupling, ``|z|`` too high, not
       on its sign. A fault that changes the car's dynamics (F8) couples one way on every
       cycle, but a sensor fault's closed-loop effects on the other signals couple one way on
-      one drive cycle and the other way on the next.
+      one drive cycle and the other way on the next. The windowed coupling is a size
+      always, whatever ``signed`` says.
     - ``resolve``: a signal's relative-bias tests are missing (-1), neither passed nor failed,
       in an epoch where the bias estimate's noise, its standard error
       sqrt(sum(s^2 ref^2)) / sum(ref^2), is above ``resolve`` x `DELTA`: a bias in proportion
@@ -141,6 +144,9 @@ class TestBank(BaseEstimator):
             s[:, :j] *= np.where(spread > 0, power / np.maximum(spread, 1e-300), 0.0)
         if not self.coupling:
             return s, kinds
+        if self.coupling == "windowed":  # |z| already: one test, too high
+            z = coupling_windowed(X, self.layout, self.epoch)
+            return np.concatenate([s, z], axis=1), kinds + ["high"] * z.shape[1]
         given = self.coupling == "given-bias"
         z = (coupling_given_bias if given else coupling)(X, self.layout, self.epoch)
         if self.signed:
