@@ -6,8 +6,8 @@ Fits every method of `diagnosis.evaluation.methods` on one half of the data set 
 5x2cv fold) and times, per test pattern and as the best of ``--repeat`` runs: the whole
 prediction from the pattern rows, the classifier alone on its input (the paper's Table 4
 figure), and the shared stages apart (the test statistics, the acceleration coupling by
-epoch, the windowed residuals, DMFD's inference at 30 and 100 subgradient steps and its
-decision). Ratios are ours over the paper's.
+epoch, run-long and over the detection's windows (DMFD's), the windowed residuals, DMFD's
+inference at 30 and 100 subgradient steps and its decision). Ratios are ours over the paper's.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from diagnosis import evaluation as ev
-from diagnosis.coupling import coupling, coupling_given_bias
+from diagnosis.coupling import coupling, coupling_given_bias, coupling_windowed
 from diagnosis.features import Windowed, layout_of, pattern_matrix
 from diagnosis.fhmm import needed, solve_many
 from diagnosis.outcomes import EPOCH, bias_unresolved, statistics
@@ -68,7 +68,10 @@ def main() -> None:
     stages = {
         "test statistics (50 s epochs)": lambda: statistics(Pt, layout, EPOCH),
         "acceleration coupling by epoch": lambda: coupling(Pt, layout, EPOCH),
-        "the same given the bias (DMFD's)": lambda: coupling_given_bias(Pt, layout, EPOCH),
+        "the same given the bias": lambda: coupling_given_bias(Pt, layout, EPOCH),
+        "the same over the detection's windows (DMFD's)": lambda: coupling_windowed(
+            Pt, layout, EPOCH
+        ),
         "bias tests' blind epochs (DMFD's)": lambda: bias_unresolved(Pt, layout, EPOCH, DELTA),
         "windowed residuals (10 s)": lambda: Windowed(layout=layout).fit(Pt).transform(Pt),
     }

@@ -91,10 +91,11 @@ def test_sets(args) -> None:
 
 def table(accuracy: dict[str, dict[str, float]], severities) -> None:
     head = "".join(f"{'Delta = ' + format(s, 'g'):>14}" for s in severities)
-    print(f"\n{'method':<36}{head}")
+    width = max(map(len, [*accuracy, "method"])) + 2
+    print(f"\n{'method':<{width}}{head}")
     for method, points in accuracy.items():
         print(
-            f"{method:<36}"
+            f"{method:<{width}}"
             + "".join(f"{points.get(f'{s:g}', np.nan):>12.1f} %" for s in severities)
         )
 
