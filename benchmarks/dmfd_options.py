@@ -36,18 +36,19 @@ from studies.dataset import load_dataset
 from studies.matrix_cli import worker_count
 from studies.report import class_names
 
-STANDARDISED = dict(bias="standardised")
+RELATIVE = dict(bias="relative", margin=0.25)  # the bias tests until this release
+RUN_LONG = dict(coupling="given-bias")  # the coupling tests until this release
 CANDIDATES = {
     "DMFD (the default)": {},
+    "margin 0.25": dict(margin=0.25),
     "margin 0.1": dict(margin=0.1),
-    "margin 0.5": dict(margin=0.5),
+    "margin 0.05": dict(margin=0.05),
     "epochs of 100 s": dict(epoch=100.0),
-    "standardised bias": STANDARDISED,
-    "standardised bias, margin 0.5": STANDARDISED | dict(margin=0.5),
-    "standardised bias, margin 0.1": STANDARDISED | dict(margin=0.1),
-    "standardised bias, margin 0.05": STANDARDISED | dict(margin=0.05),
-    "standardised bias, margin 0": STANDARDISED | dict(margin=0.0),
-    "standardised bias, epochs of 100 s": STANDARDISED | dict(epoch=100.0),
+    "relative bias, margin 0.25": RELATIVE,
+    "relative bias, margin 0.1": dict(bias="relative"),
+    "run-long coupling": RUN_LONG,
+    "run-long coupling, relative bias, margin 0.25 (until this release)": RUN_LONG | RELATIVE,
+    "run-long coupling, relative bias": RUN_LONG | dict(bias="relative"),
 }
 SENSORS = (2, 3, 4, 5, 6, 7)
 #: fitted on the training patterns and scaled copies of some faults' patterns (`scaled`):

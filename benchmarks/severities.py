@@ -41,12 +41,14 @@ from studies.figures import severity_png
 from studies.report import pick, severity_study, transfer_study
 
 TEST, PROXY = ("profile3", "profile4"), ("profile1", "profile2")
-#: DMFD as it was before its coupling tests were the detection's windows, beside the default
-UNTIL_NOW = "DMFD, coupling from the run's start (until now)"
+#: DMFD as it was before its coupling tests were the detection's windows and its bias tests
+#: in units of their noise, beside the default
+UNTIL_NOW = "DMFD, run-long coupling, relative bias (until now)"
 
 
 def until_now(layout) -> dict[str, DMFDClassifier]:
-    return {UNTIL_NOW: DMFDClassifier(layout, coupling="given-bias")}
+    options = dict(coupling="given-bias", bias="relative", margin=0.25)
+    return {UNTIL_NOW: DMFDClassifier(layout, **options)}
 
 
 def test_sets(args) -> None:

@@ -34,15 +34,16 @@ class DMFDClassifier(TestClassifier):
     is learned on one drive cycle holds on another. ``decision``: see `decide`.
     ``signature``: d_ij = 1 where the fault fails the test on any one training drive cycle
     ("any-cycle", the default) or on the training patterns pooled ("pooled", the rule until
-    now; `learn_signatures`). ``bias``: `TestBank`'s ("standardised" with ``margin=0.1``
-    names more at severities training never saw, but not every pattern of Table 4:
-    `benchmarks/dmfd_options.py`)."""
+    now; `learn_signatures`). ``bias``: `TestBank`'s, by default "standardised" (each
+    epoch's relative bias in units of its noise error), with ``margin=0``: with the
+    windowed coupling tests they name more at severities training never saw and every
+    pattern of Table 4 (`benchmarks/dmfd_options.py`)."""
 
     def __init__(
         self,
         layout=None,
         epoch=EPOCH,
-        margin=0.25,
+        margin=0.0,
         delta=0.1,
         pv=1e-3,
         prior=1e-3,
@@ -53,10 +54,14 @@ class DMFDClassifier(TestClassifier):
         hold=True,
         decision="needed",
         signature="any-cycle",
-        bias="relative",
+        bias="standardised",
     ):
         self.layout = layout
         self.epoch = epoch
+        # each test's threshold: 1 + margin times the largest nominal deviation in training;
+        # 0 with ``bias="standardised"`` and the windowed coupling tests, chosen with them on
+        # Profiles 1 and 2 and the cycles derived from them at half and twice the training's
+        # severity (`benchmarks/dmfd_options.py`; 0.25 and "relative" until then)
         self.margin = margin
         self.delta = delta
         self.pv = pv
