@@ -55,12 +55,13 @@ def test_sets(args) -> None:
     train = load_dataset(args.train)
     accuracy: dict[str, dict[str, float]] = {}
     sizes = {}
+    P, y, until = pattern_matrix(train), train.label.astype(int), until_now(layout_of(train))
     for s in args.severities:
         test = made(Path(f"runs/unseen-{s:g}"), TEST, args.seed, s, args.onset)
         text, record = transfer_study([train], test, test.path / "diagnosis")
         print(f"\nDelta = {s:g}, Profiles 3 and 4, onset {args.onset:g} s:\n{text}")
-        P, y, Pt = pattern_matrix(train), train.label.astype(int), pattern_matrix(test)
-        for name, model in until_now(layout_of(train)).items():
+        Pt = pattern_matrix(test)
+        for name, model in until.items():
             named = model.fit(P, y).predict(Pt)
             record[name] = {"accuracy": round(100 * float(np.mean(named == test.label)), 2)}
             wrong = ", ".join(k for k, _ in confused(test.label.astype(int), named).most_common(6))

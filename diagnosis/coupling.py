@@ -113,11 +113,17 @@ def _coupling_given_bias(b, e: int, per: int) -> np.ndarray:
         return np.einsum(spec, u, v, dtype=np.float64).cumsum(axis=2)[inverse]
 
     A, B, C = total(wref, ref), total(wref, a, "njep,nxep->nje"), total(wa, a, "njep,nxep->nje")
-    det = np.maximum(A * C - B * B, 1e-6 * A * C + 1e-300)
     rr = b[RESIDUALS][:, :, :cut]
     P = _by_cycle(wref, rr, inverse, e, per, np.float64).cumsum(axis=2)
     Q = _by_cycle(wa, rr, inverse, e, per, np.float64).cumsum(axis=2)
-    return (A * Q - B * P) / np.sqrt(np.maximum(A * det, 1e-300))
+    return (A * Q - B * P) / _given_bias_scale(A, B, C)
+
+
+def _given_bias_scale(A, B, C) -> np.ndarray:
+    """sqrt(A (A C - B^2)), what z = (A Q - B P) / it divides by, its determinant floored
+    where the reference and the acceleration are (nearly) collinear."""
+    det = np.maximum(A * C - B * B, 1e-6 * A * C + 1e-300)
+    return np.sqrt(np.maximum(A * det, 1e-300))
 
 
 @remembered
@@ -126,7 +132,8 @@ def coupling_windowed(X, layout, epoch: float | None = None) -> np.ndarray:
     plain coupling (`diagnosis.residuals.coupling_glr`): the z of the acceleration's
     coefficient in the last W samples, for W of ``COUPLING_WINDOWS`` (5 to 160 s), weights at
     the detection's noise floor (`coupling_weights`), the largest |z| over the windows ending
-    on every whole second (a window is over whole seconds; 0 before one is full). Each
+    on every whole second (on every sample where an epoch, or the run, is not whole seconds
+    long; 0 before a window is full). Each
     epoch's largest, (patterns, signals, epochs); over the run, the largest. Evidence of
     the fault's size now, diluted neither by the run before its onset nor by the stretches
     where the torques it shows in are near zero."""
@@ -149,7 +156,7 @@ def _coupling_windowed(b, e: int, per: int) -> np.ndarray:
         idx = np.arange(n)[rows]
         for start in range(0, len(idx), CHUNK):
             part = idx[start : start + CHUNK]
-            z = _windowed_z(_steps(r[part], ends, step), wref, wa, gains, step)
+            z = _windowed_z(_steps(r[part], ends, step), wref, wa, gains)
             out[part] = z.reshape(len(part), j, e, -1).max(axis=3)
     return out
 
@@ -178,12 +185,11 @@ def _window_gains(wref, wa, ref, a, step: int):
         if m >= A.shape[-1]:
             continue
         a_, b_, c_ = (S[:, m:] - S[:, :-m] for S in (A, B, C))
-        det = np.maximum(a_ * c_ - b_ * b_, 1e-6 * a_ * c_ + 1e-300)
-        scale = 1.0 / np.sqrt(np.maximum(a_ * det, 1e-300))
+        scale = 1.0 / _given_bias_scale(a_, b_, c_)
         yield m, a_ * scale, b_ * scale
 
 
-def _windowed_z(r: np.ndarray, wref, wa, gains, step: int) -> np.ndarray:
+def _windowed_z(r: np.ndarray, wref, wa, gains) -> np.ndarray:
     """The largest |z| over the windows ending on every step of residuals ``r`` (patterns,
     signals, steps, samples a step) of one drive cycle: (patterns, signals, steps)."""
     P, Q = _sums(wref, r), _sums(wa, r)
