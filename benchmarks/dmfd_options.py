@@ -36,19 +36,24 @@ from studies.dataset import load_dataset
 from studies.matrix_cli import worker_count
 from studies.report import class_names
 
-RELATIVE = dict(bias="relative", margin=0.25)  # the bias tests until this release
-RUN_LONG = dict(coupling="given-bias")  # the coupling tests until this release
+EPOCHS_ALONE = dict(bias_windows=())  # each epoch's bias tests alone, until this release
+#: the bias and coupling tests of the release before
+RELATIVE = EPOCHS_ALONE | dict(bias="relative", margin=0.25)
+RUN_LONG = dict(coupling="given-bias")
 CANDIDATES = {
     "DMFD (the default)": {},
-    "margin 0.25": dict(margin=0.25),
+    "no windowed bias tests (until this release)": EPOCHS_ALONE,
+    "windowed bias, window margin 0": dict(window_margin=0.0),
+    "windowed bias, window margin 0.25": dict(window_margin=0.25),
+    "windowed bias, window margin 1": dict(window_margin=1.0),
+    "windowed bias over 2 to 32 epochs": dict(bias_windows=(2, 4, 8, 16, 32)),
+    "windowed bias over 2 to 8 epochs": dict(bias_windows=(2, 4, 8)),
     "margin 0.1": dict(margin=0.1),
-    "margin 0.05": dict(margin=0.05),
+    "no windowed bias, margin 0.1": EPOCHS_ALONE | dict(margin=0.1),
     "epochs of 100 s": dict(epoch=100.0),
     "relative bias, margin 0.25": RELATIVE,
-    "relative bias, margin 0.1": dict(bias="relative"),
     "run-long coupling": RUN_LONG,
-    "run-long coupling, relative bias, margin 0.25 (until this release)": RUN_LONG | RELATIVE,
-    "run-long coupling, relative bias": RUN_LONG | dict(bias="relative"),
+    "run-long coupling, relative bias, margin 0.25 (two releases ago)": RUN_LONG | RELATIVE,
 }
 SENSORS = (2, 3, 4, 5, 6, 7)
 #: fitted on the training patterns and scaled copies of some faults' patterns (`scaled`):

@@ -41,14 +41,18 @@ from studies.figures import severity_png
 from studies.report import pick, severity_study, transfer_study
 
 TEST, PROXY = ("profile3", "profile4"), ("profile1", "profile2")
-#: DMFD as it was before its coupling tests were the detection's windows and its bias tests
-#: in units of their noise, beside the default
-UNTIL_NOW = "DMFD, run-long coupling, relative bias (until now)"
+#: DMFD as it was before its bias tests were tested over windows of epochs too, and before
+#: that (run-long coupling tests, relative bias), beside the default
+UNTIL_NOW = "DMFD, each epoch's bias alone (until now)"
+BEFORE = "DMFD, run-long coupling, relative bias (before)"
 
 
 def until_now(layout) -> dict[str, DMFDClassifier]:
-    options = dict(coupling="given-bias", bias="relative", margin=0.25)
-    return {UNTIL_NOW: DMFDClassifier(layout, **options)}
+    before = dict(coupling="given-bias", bias="relative", margin=0.25, bias_windows=())
+    return {
+        UNTIL_NOW: DMFDClassifier(layout, bias_windows=()),
+        BEFORE: DMFDClassifier(layout, **before),
+    }
 
 
 def test_sets(args) -> None:

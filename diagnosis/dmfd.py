@@ -37,7 +37,11 @@ class DMFDClassifier(TestClassifier):
     now; `learn_signatures`). ``bias``: `TestBank`'s, by default "standardised" (each
     epoch's relative bias in units of its noise error), with ``margin=0``: with the
     windowed coupling tests they name more at severities training never saw and every
-    pattern of Table 4 (`benchmarks/dmfd_options.py`)."""
+    pattern of Table 4 (`benchmarks/dmfd_options.py`). ``bias_windows`` and
+    ``window_margin``: `TestBank`'s, by default each signal's bias tested again over 4, 8,
+    16 and 32 epochs (200 to 1600 s), each threshold 1.5 times the largest nominal
+    deviation, so that a fault a quarter of the training's size still shows in its own
+    tests."""
 
     def __init__(
         self,
@@ -55,6 +59,8 @@ class DMFDClassifier(TestClassifier):
         decision="needed",
         signature="any-cycle",
         bias="standardised",
+        bias_windows=(4, 8, 16, 32),
+        window_margin=0.5,
     ):
         self.layout = layout
         self.epoch = epoch
@@ -89,10 +95,16 @@ class DMFDClassifier(TestClassifier):
         # (`benchmarks/unseen.py --choose`), the same in Table 4
         self.signature = signature
         self.bias = bias
+        # the bias tests over windows of epochs too, beside each epoch's: chosen on Profiles 1
+        # and 2 and the cycles derived from them at Delta 0.025, 0.05 and 0.2 (none until this
+        # release; `benchmarks/dmfd_options.py --severities 0.025 0.05 0.2`)
+        self.bias_windows = bias_windows
+        self.window_margin = window_margin
 
     def _test_bank(self) -> TestBank:
         options = (self.coupling, self.signed, self.resolve, self.hold, self.bias)
-        return TestBank(self.layout, self.epoch, self.margin, *options)
+        windows = (tuple(self.bias_windows), self.window_margin)
+        return TestBank(self.layout, self.epoch, self.margin, *options, *windows)
 
     def fit(self, X, y):
         self._check_decision()
@@ -157,9 +169,9 @@ class DMFDClassifier(TestClassifier):
         # a model saved before ``decision`` existed named the fault active the longest, and
         # one saved before ``signature`` existed learned its signature pooled: each goes on
         # doing so
-        super().__setstate__(
-            {"decision": "longest", "signature": "pooled", "bias": "relative"} | state
-        )
+        # and one saved before ``bias_windows`` existed tests each epoch's bias alone
+        before = {"decision": "longest", "signature": "pooled", "bias": "relative"}
+        super().__setstate__(before | {"bias_windows": (), "window_margin": 0.0} | state)
 
     def _check_decision(self) -> None:
         if self.decision not in ("needed", "longest"):

@@ -110,7 +110,11 @@ class TestBank(BaseEstimator):
     And ``bias="standardised"``: each epoch's relative bias divided by its noise standard
     error (`bias_spread`), about N(0, 1) on nominal noise in every epoch, so that one threshold
     holds where the signal is strong as where it is weak ("relative", the default: b itself,
-    its threshold set by the epochs where b is noisiest).
+    its threshold set by the epochs where b is noisiest). With it, ``bias_windows``: each
+    signal's standardised bias is tested again over the windows of that many epochs ending at
+    each epoch (`bias_windowed`), two more tests a signal (too high, too low) whose threshold
+    is the largest nominal deviation times 1 + ``window_margin``: a small lasting bias that
+    no one epoch shows adds up over the epochs, its noise only as their square root.
     """
 
     def __init__(
@@ -123,6 +127,8 @@ class TestBank(BaseEstimator):
         resolve=None,
         hold=False,
         bias="relative",
+        bias_windows=(),
+        window_margin=0.0,
     ):
         self.layout = layout
         self.epoch = epoch
@@ -132,16 +138,27 @@ class TestBank(BaseEstimator):
         self.resolve = resolve
         self.hold = hold
         self.bias = bias
+        self.bias_windows = bias_windows
+        self.window_margin = window_margin
 
     def statistics(self, X) -> tuple[np.ndarray, list[str]]:
         s, kinds = statistics(X, self.layout, self.epoch)
         if self.bias not in ("relative", "standardised"):
             raise ValueError(f'bias must be "relative" or "standardised", got {self.bias!r}')
+        if self.bias_windows and self.bias != "standardised":
+            raise ValueError(f'bias_windows needs bias="standardised", got {self.bias!r}')
         if self.bias == "standardised":  # b / its noise standard error: sum(r ref) / spread
             power, spread = bias_spread(X, self.layout, self.epoch)
             j = power.shape[1]
             s = s.copy()
             s[:, :j] *= np.where(spread > 0, power / np.maximum(spread, 1e-300), 0.0)
+        s, kinds = self._coupling(X, s, kinds)
+        if not self.bias_windows:
+            return s, kinds
+        z = bias_windowed(s[:, :j], spread, tuple(self.bias_windows))
+        return np.concatenate([s, z], axis=1), kinds + ["both"] * j
+
+    def _coupling(self, X, s, kinds) -> tuple[np.ndarray, list[str]]:
         if not self.coupling:
             return s, kinds
         if self.coupling == "windowed":  # |z| already: one test, too high
@@ -171,7 +188,10 @@ class TestBank(BaseEstimator):
         flat = nominal.transpose(1, 0, 2).reshape(s.shape[1], -1)
         self.center_ = np.median(flat, axis=1)
         dev = np.abs(flat - self.center_[:, None]).max(axis=1)
-        self.threshold_ = dev * (1 + self.margin) + 1e-9
+        margin = np.full(len(dev), float(self.margin))
+        if self.bias_windows:  # the windowed bias tests come last, one statistic a signal
+            margin[len(dev) - _signals(self.layout) :] = self.window_margin
+        self.threshold_ = dev * (1 + margin) + 1e-9
         sides = [k == "both" for k in self.kinds_]
         self.events_ = np.repeat([k == "event" for k in self.kinds_], np.add(sides, 1))
 
@@ -199,6 +219,31 @@ class TestBank(BaseEstimator):
             o[:, 0 : 2 * j : 2][blind] = -1
             o[:, 1 : 2 * j : 2][blind] = -1
         return o
+
+
+def _signals(layout) -> int:
+    """The residual series of a pattern (one where ``layout`` is None, as `blocks` reads it)."""
+    return 1 if layout is None else next(s for name, s, _ in layout if name == RESIDUALS)
+
+
+def bias_windowed(z: np.ndarray, spread: np.ndarray, windows: tuple[int, ...]) -> np.ndarray:
+    """(patterns, signals, epochs): of each epoch's standardised bias ``z`` and the windows of
+    ``windows`` epochs ending there (those that fit in the run so far), the one largest in
+    size, with its sign. Over a window the bias's sum(r ref) and its noise variance add up,
+    so its z is sum(z spread) / sqrt(sum(spread^2))."""
+    cross, var = z * spread, np.square(spread)
+    zero = np.zeros_like(cross[..., :1])
+    C = np.concatenate([zero, np.cumsum(cross, axis=2)], axis=2)
+    V = np.concatenate([zero, np.cumsum(var, axis=2)], axis=2)
+    best = z.copy()
+    for w in windows:
+        if not 1 < w <= z.shape[2]:
+            continue
+        sd = np.sqrt(V[..., w:] - V[..., :-w])
+        zw = np.where(sd > 0, (C[..., w:] - C[..., :-w]) / np.maximum(sd, 1e-300), 0.0)
+        late = best[..., w - 1 :]  # a view: the epochs the window fits in
+        late[...] = np.where(np.abs(zw) > np.abs(late), zw, late)
+    return best
 
 
 @remembered
