@@ -6,8 +6,9 @@ Fits every method of `diagnosis.evaluation.methods` on one half of the data set 
 5x2cv fold) and times, per test pattern and as the best of ``--repeat`` runs: the whole
 prediction from the pattern rows, the classifier alone on its input (the paper's Table 4
 figure), and the shared stages apart (the test statistics, the acceleration coupling by
-epoch, run-long and over the detection's windows (DMFD's), the windowed residuals, DMFD's
-inference at 30 and 100 subgradient steps and its decision). Ratios are ours over the paper's.
+epoch, run-long and over the detection's windows (DMFD's), DMFD's bias over windows of
+epochs, the windowed residuals, DMFD's inference at 30 and 100 subgradient steps and its
+decision). Ratios are ours over the paper's.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from diagnosis import evaluation as ev
 from diagnosis.coupling import coupling, coupling_given_bias, coupling_windowed
 from diagnosis.features import Windowed, layout_of, pattern_matrix
 from diagnosis.fhmm import needed, solve_many
-from diagnosis.outcomes import EPOCH, bias_unresolved, statistics
+from diagnosis.outcomes import EPOCH, bias_spread, bias_unresolved, bias_windowed, statistics
 from diagnosis.residuals import DELTA
 from studies.dataset import load_dataset
 
@@ -76,6 +77,11 @@ def main() -> None:
         "windowed residuals (10 s)": lambda: Windowed(layout=layout).fit(Pt).transform(Pt),
     }
     dmfd = fitted["DMFD"]
+    windows, (_, spread) = tuple(dmfd.bias_windows), bias_spread(Pt, layout, EPOCH)
+    z = dmfd.tests_.statistics(Pt)[0][:, : spread.shape[1]]
+    stages[f"bias over windows of {windows} epochs (DMFD's)"] = lambda: bias_windowed(
+        z, spread, windows
+    )
     outcomes = dmfd.tests_.outcomes(Pt)
     for steps in (30, 100):
         stages[f"DMFD inference, {steps} steps"] = lambda s=steps: solve_many(

@@ -166,10 +166,10 @@ class DMFDClassifier(TestClassifier):
         return np.array(out, dtype=self.classes_.dtype)
 
     def __setstate__(self, state):
-        # a model saved before ``decision`` existed named the fault active the longest, and
-        # one saved before ``signature`` existed learned its signature pooled: each goes on
-        # doing so
-        # and one saved before ``bias_windows`` existed tests each epoch's bias alone
+        # a model saved before ``decision`` existed named the fault active the longest, one
+        # saved before ``signature`` learned its signature pooled, one saved before ``bias``
+        # tested the relative bias, and one saved before ``bias_windows`` each epoch's bias
+        # alone: each goes on doing so
         before = {"decision": "longest", "signature": "pooled", "bias": "relative"}
         super().__setstate__(before | {"bias_windows": (), "window_margin": 0.0} | state)
 
