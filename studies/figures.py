@@ -154,16 +154,26 @@ def severity_png(accuracy: dict[str, dict[str, float]], title: str, path) -> Pat
     """Each method's accuracy (%) against the faults' severity: ``{method: {Delta: %}}``."""
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.5, 4.8))
-    for method, points in accuracy.items():
+    fig, ax = plt.subplots(figsize=(10, 4.8))
+    colours, markers = plt.get_cmap("tab20").colors, "osD^vP*Xh<>p"
+    for i, (method, points) in enumerate(accuracy.items()):
         deltas = sorted(points, key=float)
-        ax.plot([float(d) for d in deltas], [points[d] for d in deltas], "o-", label=method)
+        # one colour and marker a method (methods with the same figures stay told apart)
+        style = dict(color=colours[(2 * i) % 20 + (2 * i) // 20], marker=markers[i % 12])
+        ax.plot(
+            [float(d) for d in deltas],
+            [points[d] for d in deltas],
+            "-",
+            label=method,
+            lw=2.5 if method == "DMFD" else 1.2,
+            **style,
+        )
     ax.set_xscale("log", base=2)
     ticks = sorted({float(d) for points in accuracy.values() for d in points})
     ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
     ax.set(xlabel="severity Delta of every sensor and parametric fault", ylabel="accuracy (%)")
     ax.set(title=title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.tight_layout()
     return save_figure(fig, path, dpi=110)
