@@ -17,7 +17,8 @@ fails (1):
   windows (`coupling_windowed`), too high: evidence of the fault's size now.
 
 Every threshold is learned from the nominal training patterns only: the largest deviation
-seen there, times ``1 + margin``.
+seen there, times ``1 + margin`` (``1 + window_margin`` for `TestBank`'s bias tests over
+windows of epochs).
 """
 
 from __future__ import annotations
@@ -141,12 +142,21 @@ class TestBank(BaseEstimator):
         self.bias_windows = bias_windows
         self.window_margin = window_margin
 
+    def __setstate__(self, state):
+        # a bank saved (inside a fitted model) before an option existed tests as it did then
+        before = {"bias": "relative", "bias_windows": (), "window_margin": 0.0}
+        super().__setstate__(before | state)
+
     def statistics(self, X) -> tuple[np.ndarray, list[str]]:
         s, kinds = statistics(X, self.layout, self.epoch)
         if self.bias not in ("relative", "standardised"):
             raise ValueError(f'bias must be "relative" or "standardised", got {self.bias!r}')
         if self.bias_windows and self.bias != "standardised":
             raise ValueError(f'bias_windows needs bias="standardised", got {self.bias!r}')
+        if not all(isinstance(w, (int, np.integer)) and w > 1 for w in self.bias_windows):
+            raise ValueError(
+                f"bias_windows must be whole epochs above 1, got {self.bias_windows!r}"
+            )
         if self.bias == "standardised":  # b / its noise standard error: sum(r ref) / spread
             power, spread = bias_spread(X, self.layout, self.epoch)
             j = power.shape[1]

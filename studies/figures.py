@@ -159,7 +159,7 @@ def severity_png(accuracy: dict[str, dict[str, float]], title: str, path) -> Pat
     for i, (method, points) in enumerate(accuracy.items()):
         deltas = sorted(points, key=float)
         # one colour and marker a method (methods with the same figures stay told apart)
-        style = dict(color=colours[(2 * i) % 20 + (2 * i) // 20], marker=markers[i % 12])
+        style = dict(color=colours[(2 * i + (2 * i) // 20) % 20], marker=markers[i % 12])
         ax.plot(
             [float(d) for d in deltas],
             [points[d] for d in deltas],

@@ -1,6 +1,8 @@
 """The bias tests over windows of epochs: the window's standardised bias is that of the
 epochs pooled, and a bias too small for any one epoch's test fails them as it lasts."""
 
+import pickle
+
 import numpy as np
 import pytest
 from test_outcomes import _bank_rows
@@ -52,6 +54,9 @@ def test_a_small_lasting_bias_fails_the_windowed_tests_more_than_each_epochs():
     assert not (bank.outcomes(fresh)[:, -4:] == 1).any()
     with pytest.raises(ValueError, match="bias_windows"):
         outcomes.TestBank(layout, bias_windows=(2,)).fit(nominal, np.zeros(20))
+    for bad in ((1, 4), (4.0,)):
+        with pytest.raises(ValueError, match="whole epochs"):
+            outcomes.TestBank(layout, bias="standardised", bias_windows=bad).fit(nominal, [0] * 20)
 
 
 def test_a_dmfd_model_saved_before_the_windowed_bias_tests_goes_on_without_them():
@@ -61,3 +66,16 @@ def test_a_dmfd_model_saved_before_the_windowed_bias_tests_goes_on_without_them(
     old.__setstate__(state)
     assert old.bias_windows == () and old._test_bank().bias_windows == ()
     assert DMFDClassifier()._test_bank().bias_windows == (4, 8, 16, 32)
+
+
+def test_a_fitted_model_saved_before_the_windowed_bias_tests_still_predicts():
+    ref, a, layout, row, rng = _bank_rows()
+    X = np.vstack([row(noise_copy(ref, rng) - ref + f * 0.05 * ref) for f in (0, 1) * 8])
+    y = np.array([0, 2] * 8)
+    model = DMFDClassifier(layout, epoch=10.0, bias_windows=()).fit(X, y)
+    expected = model.predict(X)
+    for saved in (model, model.tests_):  # as a model of the release before was pickled
+        del saved.__dict__["bias_windows"], saved.__dict__["window_margin"]
+    old = pickle.loads(pickle.dumps(model))
+    assert old.tests_.bias_windows == () and old.tests_.window_margin == 0.0
+    assert (old.predict(X) == expected).all() and set(expected) == {0, 2}
