@@ -29,6 +29,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from dmfd_options import EPOCHS_ALONE, RELATIVE, RUN_LONG
 from unseen import confused, made
 
 from cosim.errors import RbsError
@@ -48,10 +49,9 @@ BEFORE = "DMFD, run-long coupling, relative bias (before)"
 
 
 def until_now(layout) -> dict[str, DMFDClassifier]:
-    before = dict(coupling="given-bias", bias="relative", margin=0.25, bias_windows=())
     return {
-        UNTIL_NOW: DMFDClassifier(layout, bias_windows=()),
-        BEFORE: DMFDClassifier(layout, **before),
+        UNTIL_NOW: DMFDClassifier(layout, **EPOCHS_ALONE),
+        BEFORE: DMFDClassifier(layout, **RUN_LONG, **RELATIVE),
     }
 
 

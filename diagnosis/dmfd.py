@@ -12,7 +12,7 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 
 from diagnosis.features import cycles as drive_cycles
 from diagnosis.fhmm import Model, needed, solve_many
-from diagnosis.outcomes import EPOCH, TestBank, TestClassifier, from_detection
+from diagnosis.outcomes import EPOCH, SAVED_BEFORE, TestBank, TestClassifier, from_detection
 
 CLIP = 1e-3
 
@@ -170,8 +170,8 @@ class DMFDClassifier(TestClassifier):
         # saved before ``signature`` learned its signature pooled, one saved before ``bias``
         # tested the relative bias, and one saved before ``bias_windows`` each epoch's bias
         # alone: each goes on doing so
-        before = {"decision": "longest", "signature": "pooled", "bias": "relative"}
-        super().__setstate__(before | {"bias_windows": (), "window_margin": 0.0} | state)
+        before = {"decision": "longest", "signature": "pooled"} | SAVED_BEFORE
+        super().__setstate__(before | state)
 
     def _check_decision(self) -> None:
         if self.decision not in ("needed", "longest"):

@@ -89,6 +89,10 @@ def statistics(X, layout, epoch: float = EPOCH) -> tuple[np.ndarray, list[str]]:
     return np.concatenate(out, axis=1), kinds
 
 
+#: what a `TestBank` (or a model) saved before each of these options existed tested with
+SAVED_BEFORE = {"bias": "relative", "bias_windows": (), "window_margin": 0.0}
+
+
 class TestBank(BaseEstimator):
     """Learns each test's nominal centre and threshold from the nominal training patterns
     (label 0) and turns statistics into pass/fail outcomes.
@@ -144,11 +148,9 @@ class TestBank(BaseEstimator):
 
     def __setstate__(self, state):
         # a bank saved (inside a fitted model) before an option existed tests as it did then
-        before = {"bias": "relative", "bias_windows": (), "window_margin": 0.0}
-        super().__setstate__(before | state)
+        super().__setstate__(SAVED_BEFORE | state)
 
     def statistics(self, X) -> tuple[np.ndarray, list[str]]:
-        s, kinds = statistics(X, self.layout, self.epoch)
         if self.bias not in ("relative", "standardised"):
             raise ValueError(f'bias must be "relative" or "standardised", got {self.bias!r}')
         if self.bias_windows and self.bias != "standardised":
@@ -157,6 +159,7 @@ class TestBank(BaseEstimator):
             raise ValueError(
                 f"bias_windows must be whole epochs above 1, got {self.bias_windows!r}"
             )
+        s, kinds = statistics(X, self.layout, self.epoch)
         if self.bias == "standardised":  # b / its noise standard error: sum(r ref) / spread
             power, spread = bias_spread(X, self.layout, self.epoch)
             j = power.shape[1]
